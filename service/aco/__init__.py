@@ -1,0 +1,15 @@
+"""Batched ACO (Eq. 2-5) with compiled local search. Pure numerics: numpy and numba only."""
+
+from service.aco.colony import ColonyParams, Result, solve, solve_ils
+from service.aco.stop import MaxIterations, MaxRuntime, MultipleCriteria, StoppingCriterion
+
+__all__ = [
+    "ColonyParams",
+    "MaxIterations",
+    "MaxRuntime",
+    "MultipleCriteria",
+    "Result",
+    "StoppingCriterion",
+    "solve",
+    "solve_ils",
+]

@@ -1,0 +1,236 @@
+"""The colony: MAX-MIN Ant System over Eq. 2-5 with compiled local search.
+
+``solve`` takes a cost matrix and a heuristic matrix and returns a :class:`Result`; it
+knows nothing of warehouses or HTTP. Stop 0 is the depot and every tour starts there.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.aco.construct import construct_tours
+from service.aco.local_search import iterated_local_search, local_search, tour_cost
+from service.aco.stop import StoppingCriterion
+
+
+@dataclass(frozen=True)
+class ColonyParams:
+    """Colony settings. Defaults are the ones the benchmarks in bench/ were run with."""
+
+    n_ants: int = 16
+    beta: float = 2.0  # exponent of eta in Eq. 2 (the exponent of tau is 1)
+    rho: float = 0.2  # evaporation of Eq. 3
+    q: float = 1.0  # deposit constant of Eq. 5
+    candidates: int = 12  # k of the candidate lists
+    local_search: bool = True
+    ls_ants: int = 4  # best ants of each iteration that get local search
+    ils_kicks: int = -1  # double-bridge kicks on each iteration's best; -1: n
+    max_segment: int = 50  # longest run a kick moves
+    p_best: float = 0.05  # MMAS: sets tau_min relative to tau_max
+    restart_after: int = 30  # iterations without improvement before the pheromone resets
+
+    def __post_init__(self) -> None:
+        if self.n_ants < 1:
+            raise ValueError(f"n_ants must be >= 1, got {self.n_ants}")
+        if not 0.0 < self.rho < 1.0:
+            raise ValueError(f"rho must be in (0, 1), got {self.rho}")
+        if self.candidates < 1:
+            raise ValueError(f"candidates must be >= 1, got {self.candidates}")
+        if not 0.0 < self.p_best < 1.0:
+            raise ValueError(f"p_best must be in (0, 1), got {self.p_best}")
+
+
+@dataclass(frozen=True)
+class Result:
+    """Best tour found (int32, starting at the depot), its cost and the run's story."""
+
+    tour: np.ndarray
+    cost: float
+    iterations: int
+    runtime: float
+    history: list[float] = field(default_factory=list)  # best cost after each iteration
+
+
+def candidate_lists(score: np.ndarray, k: int, largest: bool) -> np.ndarray:
+    """(n, k) int32: per row the k best columns by ``score``, best first, self excluded."""
+    n = score.shape[0]
+    k = max(1, min(k, n - 1))
+    s = score.astype(np.float64, copy=True)
+    if largest:
+        s = -s
+    np.fill_diagonal(s, np.inf)
+    part = np.argpartition(s, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(s, axis=1)[:, :k]
+    order = np.take_along_axis(s, part, axis=1).argsort(axis=1, kind="stable")
+    return np.take_along_axis(part, order, axis=1).astype(np.int32)
+
+
+def _normalise_eta(eta: np.ndarray, beta: float) -> np.ndarray:
+    """eta ** beta, scaled to max 1, with infinite entries (zero-cost legs) capped."""
+    eta = np.asarray(eta, dtype=np.float64)
+    finite = np.isfinite(eta) & (eta > 0)
+    top = eta[finite].max() if finite.any() else 1.0
+    out = np.where(np.isfinite(eta), eta / top, 1e3)
+    out = np.clip(out, 1e-12, 1e3) ** beta
+    return np.maximum(out, 1e-300)
+
+
+class _LocalSearch:
+    """Neighbour lists and symmetry of one cost matrix, shared by every call."""
+
+    def __init__(self, cost: np.ndarray, k: int):
+        self.cost = np.ascontiguousarray(cost, dtype=np.float64)
+        self.asym = not np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12)
+        self.cand = candidate_lists(cost, k, largest=False)
+        self.cand_in = candidate_lists(cost.T, k, largest=False) if self.asym else self.cand
+
+    def descend(self, tour: np.ndarray) -> float:
+        return local_search(tour, self.cost, self.cand, self.cand_in, self.asym)
+
+    def kick(self, tour: np.ndarray, kicks: int, max_segment: int, seed: int) -> float:
+        return iterated_local_search(
+            tour, self.cost, self.cand, self.cand_in, self.asym, kicks, max_segment, seed
+        )
+
+
+def _rotate_to_depot(tour: np.ndarray) -> np.ndarray:
+    return np.roll(tour, -int(np.flatnonzero(tour == 0)[0])).astype(np.int32)
+
+
+def _trivial(n: int, cost: np.ndarray) -> Result:
+    tour = np.arange(n, dtype=np.int32)
+    if n == 3 and cost[0, 2] + cost[2, 1] + cost[1, 0] < cost[0, 1] + cost[1, 2] + cost[2, 0]:
+        tour = np.array([0, 2, 1], dtype=np.int32)
+    return Result(tour, float(tour_cost(tour, cost)), 0, 0.0)
+
+
+def solve(
+    cost: np.ndarray,
+    eta: np.ndarray,
+    params: ColonyParams,
+    stop: StoppingCriterion,
+    seed: int = 0,
+) -> Result:
+    """Minimise the closed-tour cost with the colony.
+
+    Parameters
+    ----------
+    cost
+        (n, n) leg costs (Eq. 9), depot at 0; may be asymmetric.
+    eta
+        (n, n) heuristic of Eq. 2 (the expert H of Eq. 7 or the network's output).
+    params
+        Colony settings.
+    stop
+        Asked after every iteration; the best tour so far is returned when it says so.
+    seed
+        Seeds every random draw: the same seed and work budget give the same tour.
+
+    Returns
+    -------
+    Result
+    """
+    start = time.perf_counter()
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
+    n = cost.shape[0]
+    if cost.shape != (n, n) or eta.shape != (n, n):
+        raise ValueError(f"cost and eta must be square and alike, got {cost.shape} and {eta.shape}")
+    if n <= 3:
+        return _trivial(n, cost)
+
+    rng = np.random.default_rng(seed)
+    symmetric = np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12)
+    eta_b = _normalise_eta(eta, params.beta)
+    cand = candidate_lists(eta_b, params.candidates, largest=True)
+    ls = _LocalSearch(cost, params.candidates) if params.local_search else None
+    kicks = n if params.ils_kicks < 0 else params.ils_kicks
+
+    tau = np.ones((n, n))
+    tau_max = tau_min = 1.0
+    best_tour, best_cost = np.arange(n, dtype=np.int32), np.inf
+    history: list[float] = []
+    stale = iteration = 0
+    exponent = params.p_best ** (1.0 / n)
+    while True:
+        iteration += 1
+        # Eq. 2: ants build tours on tau * eta^beta.
+        tours = construct_tours(tau, eta_b, cand, params.n_ants, int(rng.integers(2**31)))
+        costs = cost[tours, np.roll(tours, -1, axis=1)].sum(axis=1)
+        if ls is not None:
+            for a in np.argsort(costs)[: params.ls_ants]:
+                costs[a] = ls.descend(tours[a])
+        it_best = int(np.argmin(costs))
+        it_tour, it_cost = tours[it_best], float(costs[it_best])
+        if ls is not None and kicks > 0:
+            it_cost = ls.kick(it_tour, kicks, params.max_segment, int(rng.integers(2**31)))
+        if it_cost < best_cost - 1e-12:
+            best_tour, best_cost, stale = it_tour.copy(), it_cost, 0
+        else:
+            stale += 1
+        history.append(best_cost)
+        if stop(best_cost):
+            break
+
+        # MAX-MIN bounds from the best cost so far.
+        tau_max = 1.0 / (params.rho * best_cost) if best_cost > 0 else 1.0
+        tau_min = tau_max * (1.0 - exponent) / ((n / 2.0 - 1.0) * exponent)
+        if iteration == 1 or stale >= params.restart_after:
+            tau.fill(tau_max)  # first bounds known, or stagnation: restart the trails
+            stale = 0
+            continue
+        # Eq. 3: evaporate; Eq. 4-5: deposit Q / Cost, by the iteration-best ant and,
+        # every few iterations, the best-so-far one (the MAX-MIN choice of depositors).
+        tau *= 1.0 - params.rho
+        dep_tour, dep_cost = (best_tour, best_cost) if iteration % 5 == 0 else (it_tour, it_cost)
+        nxt = np.roll(dep_tour, -1)
+        tau[dep_tour, nxt] += params.q / max(dep_cost, 1e-12)
+        if symmetric:
+            tau[nxt, dep_tour] += params.q / max(dep_cost, 1e-12)
+        np.clip(tau, tau_min, tau_max, out=tau)
+
+    return Result(
+        tour=_rotate_to_depot(best_tour),
+        cost=float(tour_cost(best_tour, cost)),
+        iterations=iteration,
+        runtime=time.perf_counter() - start,
+        history=history,
+    )
+
+
+def solve_ils(
+    cost: np.ndarray,
+    stop: StoppingCriterion,
+    seed: int = 0,
+    candidates: int = 12,
+    kicks_per_round: int = -1,
+    max_segment: int = 50,
+) -> Result:
+    """The engine's local search alone, as iterated local search (no colony).
+
+    Starts from a greedy nearest-neighbour tour; each round is ``kicks_per_round``
+    kicks (default n), and ``stop`` is asked after every round. The baseline the
+    colony must beat at equal time.
+    """
+    start = time.perf_counter()
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
+    n = cost.shape[0]
+    if n <= 3:
+        return _trivial(n, cost)
+    rng = np.random.default_rng(seed)
+    ls = _LocalSearch(cost, candidates)
+    greedy = np.ones((n, n))
+    with np.errstate(divide="ignore"):
+        eta = np.where(cost > 0, 1.0 / cost, 1e12)
+    tour = construct_tours(greedy, eta**12, ls.cand, 1, int(rng.integers(2**31)))[0]
+    best = ls.descend(tour)
+    history, rounds = [best], 0
+    kicks = n if kicks_per_round < 0 else kicks_per_round
+    while True:
+        rounds += 1
+        best = ls.kick(tour, kicks, max_segment, int(rng.integers(2**31)))
+        history.append(best)
+        if stop(best):
+            break
+    return Result(_rotate_to_depot(tour), float(tour_cost(tour, cost)), rounds, time.perf_counter() - start, history)

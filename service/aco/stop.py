@@ -1,0 +1,61 @@
+"""Stopping criteria (PyVRP style): small callables asked once per iteration."""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+
+class StoppingCriterion(Protocol):
+    def __call__(self, best_cost: float) -> bool:
+        """True when the search should stop."""
+        ...
+
+
+class MaxIterations:
+    """Stop after ``max_iterations`` colony iterations."""
+
+    def __init__(self, max_iterations: int):
+        if max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+        self.max_iterations = max_iterations
+        self._done = 0
+
+    def __call__(self, best_cost: float) -> bool:
+        self._done += 1
+        return self._done > self.max_iterations
+
+
+class MaxRuntime:
+    """Stop once ``seconds`` have passed since ``start`` (default: the first call)."""
+
+    def __init__(self, seconds: float, start: float | None = None):
+        if seconds < 0:
+            raise ValueError(f"seconds must be >= 0, got {seconds}")
+        self.seconds = seconds
+        self.start = start
+
+    def remaining(self) -> float:
+        if self.start is None:
+            self.start = time.perf_counter()
+        return self.seconds - (time.perf_counter() - self.start)
+
+    def __call__(self, best_cost: float) -> bool:
+        return self.remaining() <= 0
+
+
+class MultipleCriteria:
+    """Stop when any of the criteria says so."""
+
+    def __init__(self, criteria: list[StoppingCriterion]):
+        if not criteria:
+            raise ValueError("MultipleCriteria needs at least one criterion")
+        self.criteria = criteria
+
+    def __call__(self, best_cost: float) -> bool:
+        # Ask every criterion, so iteration counters stay in step.
+        return any([c(best_cost) for c in self.criteria])
+
+    def remaining(self) -> float:
+        times = [c.remaining() for c in self.criteria if isinstance(c, MaxRuntime)]
+        return min(times) if times else float("inf")

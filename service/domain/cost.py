@@ -1,0 +1,64 @@
+"""The cost model (Eq. 7-10) as pure functions on arrays.
+
+Every figure the service reports is computed by these functions, so each one can be
+recomputed from the request alone. Shapes: ``n`` stops (depot first), ``E`` edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEPOT_SIZE, DEPOT_WEIGHT, DEPOT_SPECIAL = 0.0, 0.0, 1.0
+
+
+def manhattan_length(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Eq. 8: sum over the D=3 axes of |a_k - b_k|; ``a``, ``b`` are (..., 3)."""
+    return np.abs(a - b).sum(axis=-1)
+
+
+def edge_congestion(
+    free_flow_time: np.ndarray, traffic: np.ndarray, capacity: np.ndarray, delta: float
+) -> np.ndarray:
+    """Eq. 10 per edge: con_e = t_e * delta * tc_e / cap_e."""
+    return free_flow_time * delta * traffic / capacity
+
+
+def pair_means(values: np.ndarray) -> np.ndarray:
+    """(n,) -> (n, n): the mean of the two stops' values, as Eq. 7 combines attributes."""
+    return 0.5 * (values[:, None] + values[None, :])
+
+
+def handling(
+    distance: np.ndarray,
+    size: np.ndarray,
+    weight: np.ndarray,
+    special: np.ndarray,
+    alpha: float,
+    beta: float,
+    gamma: float,
+) -> np.ndarray:
+    """1 / H_ij of Eq. 7: (d_ij + alpha*size_ij + beta*wt_ij) / (gamma * sc_ij).
+
+    Computed as the reciprocal directly so a zero-length leg costs 0, not 1/inf.
+    ``size``, ``weight``, ``special`` are per stop (n,); distance is (n, n).
+    """
+    return (distance + alpha * pair_means(size) + beta * pair_means(weight)) / (
+        gamma * pair_means(special)
+    )
+
+
+def expert_heuristic(handling_cost: np.ndarray) -> np.ndarray:
+    """Eq. 7: H_ij = 1 / handling_ij (infinite on zero-cost legs)."""
+    with np.errstate(divide="ignore"):
+        return 1.0 / handling_cost
+
+
+def leg_cost(handling_cost: np.ndarray, congestion: np.ndarray) -> np.ndarray:
+    """Eq. 9 per leg: 1/H_ij + Con_ij."""
+    return handling_cost + congestion
+
+
+def tour_cost(tour: np.ndarray, cost: np.ndarray) -> float:
+    """Eq. 9 summed over a closed tour (depot -> stops -> depot)."""
+    tour = np.asarray(tour)
+    return float(cost[tour, np.roll(tour, -1)].sum())

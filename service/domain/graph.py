@@ -1,0 +1,181 @@
+"""The warehouse graph: validated arrays, one CSR matrix, shortest paths via csgraph."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from service.domain import cost as cm
+from service.domain.errors import InvalidRequest
+from service.domain.schemas import CostModel, NodeId, Warehouse
+
+
+@dataclass(frozen=True)
+class WarehouseGraph:
+    """A warehouse as directed arcs (undirected edges give two), parallel arcs reduced.
+
+    ``weight`` is the CSR matrix of arc routing weights (length + congestion); its
+    ``indices``/``indptr`` index the per-arc arrays ``arc_edge``, ``arc_length``,
+    ``arc_congestion`` and ``arc_time`` in the same order.
+    """
+
+    ids: list[NodeId]
+    index: dict[NodeId, int]
+    xyz: np.ndarray  # (N, 3) float64
+    weight: sp.csr_matrix  # (N, N)
+    arc_edge: np.ndarray  # (A,) int64, index into the request's edges
+    arc_length: np.ndarray  # (A,) float64
+    arc_time: np.ndarray  # (A,) float64
+    arc_congestion: np.ndarray  # (A,) float64
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.ids)
+
+
+def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
+    """Validate the warehouse and turn it into arrays.
+
+    Raises
+    ------
+    InvalidRequest
+        On duplicate node ids or edges to unknown nodes.
+    """
+    index: dict[NodeId, int] = {}
+    for k, node in enumerate(warehouse.nodes):
+        if node.id in index:
+            raise InvalidRequest(
+                "duplicate_node", f"node id {node.id!r} appears more than once", f"warehouse.nodes[{k}].id"
+            )
+        index[node.id] = k
+    xyz = np.array([(n.x, n.y, n.z) for n in warehouse.nodes], dtype=np.float64)
+
+    m = len(warehouse.edges)
+    src = np.empty(m, np.int64)
+    dst = np.empty(m, np.int64)
+    for k, e in enumerate(warehouse.edges):
+        for end, arr in (("source", src), ("target", dst)):
+            nid = getattr(e, end)
+            if nid not in index:
+                raise InvalidRequest(
+                    "unknown_node", f"edge {k} names unknown node {nid!r}", f"warehouse.edges[{k}].{end}"
+                )
+            arr[k] = index[nid]
+    given = lambda attr, default: np.array(  # noqa: E731
+        [default[k] if getattr(e, attr) is None else getattr(e, attr) for k, e in enumerate(warehouse.edges)],
+        dtype=np.float64,
+    )
+    length = given("length", cm.manhattan_length(xyz[src], xyz[dst]) if m else np.empty(0))
+    time = given("free_flow_time", length / costs.speed)
+    traffic = given("traffic", np.zeros(m))
+    capacity = given("capacity", np.full(m, costs.default_capacity))
+    congestion = cm.edge_congestion(time, traffic, capacity, costs.delta)
+    directed = np.array([e.directed for e in warehouse.edges], dtype=bool)
+
+    # Arcs: every edge forwards, undirected ones backwards too.
+    back = np.flatnonzero(~directed)
+    a_src = np.concatenate([src, dst[back]])
+    a_dst = np.concatenate([dst, src[back]])
+    a_edge = np.concatenate([np.arange(m), back])
+    a_w = (length + congestion)[a_edge]
+    # Parallel arcs: keep the cheapest (csgraph would add duplicates up).
+    order = np.lexsort((a_w, a_dst, a_src))
+    a_src, a_dst, a_edge = a_src[order], a_dst[order], a_edge[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = (a_src[1:] != a_src[:-1]) | (a_dst[1:] != a_dst[:-1])
+    a_src, a_dst, a_edge = a_src[first], a_dst[first], a_edge[first]
+    # Sorted by (src, dst), so CSR data lines up with the arc arrays.
+    n = len(index)
+    indptr = np.zeros(n + 1, np.int64)
+    np.add.at(indptr, a_src + 1, 1)
+    weight = sp.csr_matrix(
+        ((length + congestion)[a_edge], a_dst, np.cumsum(indptr)), shape=(n, n)
+    )
+    return WarehouseGraph(
+        ids=[node.id for node in warehouse.nodes],
+        index=index,
+        xyz=xyz,
+        weight=weight,
+        arc_edge=a_edge,
+        arc_length=length[a_edge],
+        arc_time=time[a_edge],
+        arc_congestion=congestion[a_edge],
+    )
+
+
+@dataclass(frozen=True)
+class StopPaths:
+    """Shortest paths (length + congestion) from each stop over the graph.
+
+    Row s of each (S, N) array belongs to the s-th source stop.
+    """
+
+    sources: np.ndarray  # (S,) graph node of each stop
+    distance: np.ndarray  # (S, N) sum of arc lengths along the path
+    congestion: np.ndarray  # (S, N) sum of arc congestion along the path
+    predecessors: np.ndarray  # (S, N) int32, -9999 where none
+
+
+def shortest_paths(graph: WarehouseGraph, sources: np.ndarray) -> StopPaths:
+    """One multi-source Dijkstra, then both figures accumulated down each path tree."""
+    weight, pred = dijkstra(graph.weight, directed=True, indices=sources, return_predecessors=True)
+    dist, con = _accumulate(
+        weight, pred.astype(np.int64), graph.weight.indptr.astype(np.int64),
+        graph.weight.indices.astype(np.int64), graph.arc_length, graph.arc_congestion,
+    )
+    return StopPaths(sources=sources, distance=dist, congestion=con, predecessors=pred)
+
+
+@nb.njit(cache=True, nogil=True)
+def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
+    for a in range(indptr[u], indptr[u + 1]):
+        if indices[a] == v:
+            return a
+    return -1
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate(weight, pred, indptr, indices, arc_length, arc_congestion):  # pragma: no cover
+    """Sum arc length and congestion down each shortest-path tree.
+
+    Walks up from each node to the first one already summed, then back down, so every
+    node is summed once per source and zero-weight arcs need no special order.
+    """
+    S, N = weight.shape
+    dist = np.full((S, N), np.inf)
+    con = np.full((S, N), np.inf)
+    stack = np.empty(N, np.int64)
+    for s in range(S):
+        for v in range(N):
+            if not np.isfinite(weight[s, v]) or np.isfinite(dist[s, v]):
+                continue
+            top = 0
+            u = v
+            while pred[s, u] >= 0 and not np.isfinite(dist[s, u]):
+                stack[top] = u
+                top += 1
+                u = pred[s, u]
+            if not np.isfinite(dist[s, u]):  # u is the source itself
+                dist[s, u] = 0.0
+                con[s, u] = 0.0
+            while top > 0:
+                top -= 1
+                w = stack[top]
+                p = pred[s, w]
+                a = _arc(indptr, indices, p, w)
+                dist[s, w] = dist[s, p] + arc_length[a]
+                con[s, w] = con[s, p] + arc_congestion[a]
+    return dist, con
+
+
+def node_path(paths: StopPaths, row: int, target: int) -> list[int]:
+    """Graph nodes from source stop ``row`` to node ``target``, both ends included."""
+    pred = paths.predecessors[row]
+    out = [target]
+    while out[-1] != paths.sources[row]:
+        out.append(int(pred[out[-1]]))
+    return out[::-1]
