@@ -47,10 +47,14 @@ def handling(
     )
 
 
-def expert_heuristic(handling_cost: np.ndarray) -> np.ndarray:
-    """Eq. 7: H_ij = 1 / handling_ij (infinite on zero-cost legs)."""
+def expert_heuristic(cost: np.ndarray) -> np.ndarray:
+    """Eq. 7: H_ij = 1 / handling_ij (infinite on zero-cost legs).
+
+    The planner passes the whole Eq. 9 leg cost, so the colony's heuristic also sees
+    the congestion of each leg; on congestion-free legs this is Eq. 7 exactly.
+    """
     with np.errstate(divide="ignore"):
-        return 1.0 / handling_cost
+        return 1.0 / cost
 
 
 def leg_cost(handling_cost: np.ndarray, congestion: np.ndarray) -> np.ndarray:

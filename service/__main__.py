@@ -1,0 +1,86 @@
+"""Command line: serve, plan a request file, export the OpenAPI contract, train."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from service.api.app import create_app
+
+    uvicorn.run(create_app(), host=args.host, port=args.port, log_level="info")
+    return 0
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from service.config import get_settings
+    from service.domain.errors import InvalidRequest
+    from service.domain.schemas import PlanRequest
+    from service.planner import Planner
+    from service.store import ModelStore
+
+    settings = get_settings()
+    try:
+        request = PlanRequest.model_validate_json(Path(args.request).read_bytes())
+        store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
+        if request.solver.heuristic == "neural":
+            store.reload()
+        response = Planner(settings, store).plan(request)
+    except ValidationError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except InvalidRequest as exc:
+        print(json.dumps({"error": {"code": exc.code, "message": exc.message, "field": exc.field}}), file=sys.stderr)
+        return 2
+    print(response.model_dump_json(by_alias=True, indent=2))
+    return 0
+
+
+def _openapi(args: argparse.Namespace) -> int:
+    from service.api.openapi import render
+
+    text = render()
+    if args.output:
+        Path(args.output).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from service.model.train import main as train_main
+
+    return train_main(args.rest)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    parser = argparse.ArgumentParser(prog="python -m service")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("serve", help="start the HTTP service")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.set_defaults(func=_serve)
+    p = sub.add_parser("plan", help="plan a request file and print the response JSON")
+    p.add_argument("request", help="path of a PlanRequest JSON file")
+    p.set_defaults(func=_plan)
+    p = sub.add_parser("openapi", help="print (or write) the OpenAPI contract")
+    p.add_argument("-o", "--output")
+    p.set_defaults(func=_openapi)
+    p = sub.add_parser("train", help="train a NAHACO model (see --help of the subcommand)", add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_train)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

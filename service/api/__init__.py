@@ -1,0 +1,1 @@
+"""HTTP wiring: the app factory, routes and error mapping. Delegates all work."""

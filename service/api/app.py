@@ -1,0 +1,44 @@
+"""The app factory: one place that builds the app."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.routing import APIRoute
+
+import service
+from service.api import errors
+from service.api.limits import BodySizeLimit
+from service.api.routes import health, models, plans
+from service.config import Settings, get_settings
+from service.runtime import Service
+
+
+def _operation_id(route: APIRoute) -> str:
+    return f"{route.tags[0]}-{route.name}"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the app; the service starts (store, warm-up) in the lifespan."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        app.state.service.start()
+        yield
+        app.state.service.stop()
+
+    app = FastAPI(
+        title="NAHACO route planner",
+        version=service.__version__,
+        description="AGV pick routes in multi-level warehouses: congestion-aware ACO with a learned heuristic.",
+        lifespan=lifespan,
+        generate_unique_id_function=_operation_id,
+    )
+    app.state.service = Service(settings)
+    errors.install(app)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    for r in (plans.router, models.router, health.router):
+        app.include_router(r)
+    return app

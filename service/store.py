@@ -1,0 +1,215 @@
+"""The model store: discovery, manifests, checksums, loading and safe reload.
+
+Layout (Triton's rules for versions): ``<root>/<name>/<version>/{model.pt,
+manifest.json}``, where a version folder is a positive integer without leading
+zeros; anything else is skipped with a warning. A TorchScript file is code, so its
+sha256 is checked against the manifest before ``torch.jit.load`` ever reads it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from service.domain.errors import InvalidRequest
+from service.domain.problem import Problem
+from service.domain.schemas import ModelRef
+from service.model import features as feats
+from service.model import torchscript
+
+log = logging.getLogger("service.store")
+
+
+class FeatureSpec(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    version: int
+    k: int = Field(ge=2)
+
+
+class Manifest(BaseModel):
+    """manifest.json of one model version."""
+
+    model_config = ConfigDict(extra="allow", protected_namespaces=())
+    name: str
+    version: int = Field(ge=1)
+    created: str
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    features: FeatureSpec
+    training: dict = Field(default_factory=dict)
+    metrics: dict = Field(default_factory=dict)
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A verified, loaded model version; immutable, so in-flight plans keep theirs."""
+
+    ref: ModelRef
+    manifest: Manifest
+    module: torch.jit.ScriptModule
+
+    def heuristic(self, problem: Problem) -> np.ndarray:
+        """(n, n) heuristic: the network's value per candidate leg, ~0 elsewhere."""
+        f = feats.build(problem, self.manifest.features.k)
+        with torch.inference_mode():
+            out = self.module(
+                torch.from_numpy(f.nodes), torch.from_numpy(f.edge_index),
+                torch.from_numpy(f.edges), torch.from_numpy(f.dynamic),
+            )
+        return feats.to_matrix(problem.n, f.edge_index, out.numpy().astype(np.float64))
+
+
+class RefusedModel(BaseModel):
+    path: str
+    reason: str
+
+
+def _load_version(folder: Path, name: str, version: int) -> LoadedModel:
+    """Validate and load one version folder; raises ValueError saying why not."""
+    manifest_path, model_path = folder / "manifest.json", folder / "model.pt"
+    if not manifest_path.is_file() or not model_path.is_file():
+        raise ValueError("needs both manifest.json and model.pt")
+    try:
+        manifest = Manifest.model_validate(json.loads(manifest_path.read_text()))
+    except (json.JSONDecodeError, ValidationError) as exc:
+        raise ValueError(f"bad manifest: {exc}".splitlines()[0]) from exc
+    if (manifest.name, manifest.version) != (name, version):
+        raise ValueError(f"manifest says {manifest.name}/{manifest.version}, folder is {name}/{version}")
+    if manifest.features.version != feats.FEATURE_VERSION:
+        raise ValueError(
+            f"feature spec version {manifest.features.version}, this service builds {feats.FEATURE_VERSION}"
+        )
+    digest = sha256_of(model_path)
+    if digest != manifest.sha256:
+        raise ValueError(f"checksum mismatch: model.pt is {digest[:12]}..., manifest says {manifest.sha256[:12]}...")
+    try:
+        module = torchscript.load(model_path)
+    except Exception as exc:  # a corrupt file: torch raises many kinds
+        raise ValueError(f"torch.jit.load failed: {exc}".splitlines()[0]) from exc
+    return LoadedModel(ModelRef(name=name, version=version, sha256=digest), manifest, module)
+
+
+def _version_folders(root: Path) -> tuple[list[tuple[str, int, Path]], list[RefusedModel]]:
+    found, skipped = [], []
+    if not root.is_dir():
+        return found, skipped
+    for model_dir in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for vdir in sorted(p for p in model_dir.iterdir() if p.is_dir()):
+            if not vdir.name.isdigit() or vdir.name.startswith("0"):
+                log.warning("ignoring %s: version folders are positive integers without leading zeros", vdir)
+                skipped.append(RefusedModel(path=str(vdir), reason="not a numeric version"))
+                continue
+            found.append((model_dir.name, int(vdir.name), vdir))
+    return found, skipped
+
+
+class ModelStore:
+    """Every valid version under ``root``; serves ``name`` at ``pinned`` or its newest."""
+
+    def __init__(self, root: Path, name: str = "nahaco", pinned: int | None = None):
+        self.root = Path(root)
+        self.name = name
+        self.pinned = pinned
+        self._models: dict[tuple[str, int], LoadedModel] = {}
+        self._refused: list[RefusedModel] = []
+        self._lock = threading.Lock()
+
+    def reload(self) -> dict:
+        """Rescan the store. New versions appear; a version that fails to load keeps
+        its previously loaded copy serving. Returns what was loaded and refused."""
+        with self._lock:
+            found, refused = _version_folders(self.root)
+            models: dict[tuple[str, int], LoadedModel] = {}
+            for name, version, folder in found:
+                old = self._models.get((name, version))
+                try:
+                    if old is not None and sha256_of(folder / "model.pt") == old.ref.sha256:
+                        models[(name, version)] = old  # unchanged: keep the loaded module
+                        continue
+                    models[(name, version)] = _load_version(folder, name, version)
+                    log.info("loaded model %s/%d", name, version)
+                except (ValueError, OSError) as exc:
+                    log.error("refusing model %s/%d: %s", name, version, exc)
+                    refused.append(RefusedModel(path=str(folder), reason=str(exc)))
+                    if old is not None:
+                        models[(name, version)] = old
+            self._models = models
+            self._refused = refused
+            if self.default() is None:
+                log.warning("no servable model %r in %s: planning expert-only (%s)",
+                            self.name, self.root, self.empty_reason())
+            return {
+                "loaded": [f"{n}/{v}" for n, v in sorted(models)],
+                "refused": [r.model_dump() for r in refused],
+                "default": self.default().ref.model_dump() if self.default() else None,
+            }
+
+    def default(self) -> LoadedModel | None:
+        models = self._models
+        if self.pinned is not None:
+            return models.get((self.name, self.pinned))
+        versions = [v for n, v in models if n == self.name]
+        return models[(self.name, max(versions))] if versions else None
+
+    def get(self, version: int | None) -> LoadedModel:
+        """The model a request plans with (``version`` None: the default)."""
+        if version is None:
+            model = self.default()
+            if model is None:
+                raise InvalidRequest(
+                    "no_model", f"no model is loaded ({self.empty_reason()}): use heuristic 'expert'",
+                    "solver.heuristic", 503,
+                )
+            return model
+        model = self._models.get((self.name, version))
+        if model is None:
+            have = sorted(v for n, v in self._models if n == self.name)
+            raise InvalidRequest(
+                "unknown_model_version", f"model {self.name!r} has no version {version} (has {have})",
+                "solver.model_version",
+            )
+        return model
+
+    def empty_reason(self) -> str:
+        if not self.root.is_dir():
+            return f"store {self.root} does not exist"
+        if self.pinned is not None and (self.name, self.pinned) not in self._models:
+            return f"pinned version {self.name}/{self.pinned} is not loaded"
+        if not any(n == self.name for n, _ in self._models):
+            return f"no valid version of {self.name!r} in {self.root}"
+        return ""
+
+    def listing(self) -> list[dict]:
+        """Each model with its versions, which one is default, and what was refused."""
+        models = dict(self._models)
+        default = self.default()
+        names = sorted({n for n, _ in models} | {self.name})
+        out = []
+        for name in names:
+            versions = [
+                {"version": v, "state": "loaded", "sha256": m.ref.sha256, "created": m.manifest.created,
+                 "default": default is not None and m is default}
+                for (n, v), m in sorted(models.items()) if n == name
+            ]
+            refused = [r.model_dump() for r in self._refused if Path(r.path).parent.name == name]
+            out.append({"name": name, "versions": versions, "refused": refused})
+        return out
+
+    def manifest(self, name: str, version: int) -> Manifest | None:
+        model = self._models.get((name, version))
+        return model.manifest if model is not None else None
