@@ -1,0 +1,42 @@
+"""Liveness, readiness and metrics."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from service.api.app import create_app
+from service.config import Settings
+from tests.conftest import tiny_request, wait_ready
+
+
+def test_healthz(client):
+    assert client.get("/healthz").json() == {"status": "ok"}
+
+
+def test_readyz_turns_200_after_warmup(tmp_path):
+    """503 may show while the kernels compile; 200 once warm, naming expert-only mode."""
+    with TestClient(create_app(Settings(model_store=tmp_path / "none", warmup=True))) as c:
+        body = wait_ready(c)
+        assert c.get("/readyz").status_code == 200
+        assert body["kernels_warm"] and body["mode"] == "expert-only" and "does not exist" in body["reason"]
+
+
+def test_readyz_503_until_warm(tmp_path):
+    """Before the warm-up finishes, readiness is 503."""
+    app = create_app(Settings(model_store=tmp_path, warmup=True))
+    app.state.service._warm.clear()
+    svc = app.state.service
+    assert svc.readiness()[0] is False
+
+
+def test_metrics_count_plans(client):
+    client.post("/v1/plans", json=tiny_request())
+    bad = tiny_request()
+    bad["depot"] = "zz"
+    client.post("/v1/plans", json=bad)
+    text = client.get("/metrics").text
+    assert 'nahaco_plan_requests_total{status="200"} 1.0' in text
+    assert 'nahaco_plan_requests_total{status="422"} 1.0' in text
+    assert "nahaco_plan_latency_seconds_count 1.0" in text
+    assert "nahaco_plan_stops_sum 4.0" in text
+    assert "nahaco_pool_queue_depth 0.0" in text
