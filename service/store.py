@@ -71,7 +71,7 @@ class LoadedModel:
                 torch.from_numpy(f.nodes), torch.from_numpy(f.edge_index),
                 torch.from_numpy(f.edges), torch.from_numpy(f.dynamic),
             )
-        return feats.to_matrix(problem.n, f.edge_index, out.numpy().astype(np.float64))
+        return feats.to_matrix(problem.cost, f.edge_index, out.numpy().astype(np.float64))
 
 
 class RefusedModel(BaseModel):

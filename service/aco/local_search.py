@@ -1,4 +1,4 @@
-"""Compiled local search on closed tours: 2-opt, Or-opt and a local double bridge.
+"""Compiled local search on closed tours: 2-opt, Or-opt, Or-3opt and a local double bridge.
 
 Tours are int32 arrays of stop indices (a cycle; position 0 is arbitrary), ``pos`` is
 the inverse permutation. Costs are a dense float64 (n, n) matrix that may be
@@ -188,6 +188,58 @@ def _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # p
 
 
 @nb.njit(cache=True, nogil=True)
+def _swap_blocks(t, pos, start, len1, len2):  # pragma: no cover
+    """[X Y] -> [Y X] for adjacent runs of len1 and len2 stops from position start."""
+    n = t.shape[0]
+    _reverse(t, pos, start, (start + len1 - 1) % n)
+    _reverse(t, pos, (start + len1) % n, (start + len1 + len2 - 1) % n)
+    _reverse(t, pos, start, (start + len1 + len2 - 1) % n)
+
+
+@nb.njit(cache=True, nogil=True)
+def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pragma: no cover
+    """Or-3opt: swap the adjacent runs b..p and c..e after a (no reversal).
+
+    Cuts (a,b), (p,c), (e,f) and joins (a,c), (e,b), (p,f): a 3-opt move that keeps
+    every arc's direction, the one that matters most on one-way aisles.
+    """
+    n = t.shape[0]
+    i = pos[a]
+    b = t[(i + 1) % n]
+    for r in range(cand.shape[1]):
+        c = cand[a, r]
+        g1 = cost[a, b] - cost[a, c]
+        if g1 <= _EPS:
+            break
+        rc = (pos[c] - i) % n
+        if rc < 2:
+            continue
+        p = t[(pos[c] - 1) % n]
+        for r2 in range(cand_in.shape[1]):
+            e = cand_in[b, r2]
+            re = (pos[e] - i) % n
+            if re < rc:
+                continue
+            f = t[(pos[e] + 1) % n]
+            delta = cost[a, c] + cost[e, b] + cost[p, f] - cost[a, b] - cost[p, c] - cost[e, f]
+            if delta < -_EPS:
+                lb, lc = rc - 1, re - rc + 1
+                lr = n - lb - lc
+                if lb + lc <= lc + lr and lb + lc <= lr + lb:
+                    _swap_blocks(t, pos, (i + 1) % n, lb, lc)
+                elif lc + lr <= lr + lb:
+                    _swap_blocks(t, pos, (i + rc) % n, lc, lr)
+                else:
+                    _swap_blocks(t, pos, (i + re + 1) % n, lr, lb)
+                if asym:
+                    _prefix(t, cost, F, B)
+                for x in (a, b, c, p, e, f):
+                    _push(x, queue, inq, state)
+                return delta
+    return 0.0
+
+
+@nb.njit(cache=True, nogil=True)
 def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pragma: no cover
     """Apply improving moves until no active stop has one. Returns the total delta."""
     n = t.shape[0]
@@ -200,6 +252,8 @@ def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pra
         d = _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state)
         if d == 0.0:
             d = _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
+        if d == 0.0:
+            d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
         total += d
     return total
 

@@ -27,17 +27,19 @@ class MaxIterations:
 
 
 class MaxRuntime:
-    """Stop once ``seconds`` have passed since ``start`` (default: the first call)."""
+    """Stop once ``seconds`` have passed since ``start`` (default: construction).
+
+    The clock starts when the criterion is made, not on its first call: the colony
+    asks only after its first iteration, which must count against the budget too.
+    """
 
     def __init__(self, seconds: float, start: float | None = None):
         if seconds < 0:
             raise ValueError(f"seconds must be >= 0, got {seconds}")
         self.seconds = seconds
-        self.start = start
+        self.start = time.perf_counter() if start is None else start
 
     def remaining(self) -> float:
-        if self.start is None:
-            self.start = time.perf_counter()
         return self.seconds - (time.perf_counter() - self.start)
 
     def __call__(self, best_cost: float) -> bool:

@@ -91,8 +91,22 @@ def build(problem: Problem, k: int) -> Features:
     )
 
 
-def to_matrix(n: int, edge_index: np.ndarray, values: np.ndarray, floor: float = 1e-6) -> np.ndarray:
-    """(n, n) heuristic: the per-leg values on candidate legs, ``floor`` elsewhere."""
-    eta = np.full((n, n), floor)
-    eta[edge_index[0], edge_index[1]] = np.maximum(values, floor)
+OFF_CANDIDATE = 1e-4  # heuristic scale of legs outside the candidate graph
+
+
+def off_candidate(cost: np.ndarray) -> np.ndarray:
+    """(n, n) heuristic of the legs the network does not score: near zero, but ranked
+    by the expert heuristic, so an ant whose candidates are all visited still prefers
+    a near stop to a far one (in training and in the service alike)."""
+    with np.errstate(divide="ignore"):
+        h = np.where(cost > 0, 1.0 / cost, np.inf)
+    finite = h[np.isfinite(h)]
+    top = finite.max() if finite.size else 1.0
+    return OFF_CANDIDATE * np.minimum(np.where(np.isfinite(h), h / top, 1.0), 1.0) + 1e-12
+
+
+def to_matrix(cost: np.ndarray, edge_index: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(n, n) heuristic: the network's values on candidate legs, near zero elsewhere."""
+    eta = off_candidate(cost)
+    eta[edge_index[0], edge_index[1]] = np.maximum(values, OFF_CANDIDATE)
     return eta
