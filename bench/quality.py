@@ -94,7 +94,7 @@ def solvers(names: list[str]) -> dict[str, Solver]:
         if model is None:
             raise SystemExit("nahaco-neural needs a model in the store")
         table["nahaco-neural"] = lambda p, t, s: solve(
-            p.cost, model.heuristic(p), ColonyParams(), MaxRuntime(t), seed=s
+            p.cost, model.heuristic(p), ColonyParams(beta=model.beta), MaxRuntime(t), seed=s
         ).cost
     return {k: table[k] for k in names}
 

@@ -55,12 +55,6 @@ def _openapi(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train(args: argparse.Namespace) -> int:
-    from service.model.train import main as train_main
-
-    return train_main(args.rest)
-
-
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     parser = argparse.ArgumentParser(prog="python -m service")
@@ -75,9 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("openapi", help="print (or write) the OpenAPI contract")
     p.add_argument("-o", "--output")
     p.set_defaults(func=_openapi)
-    p = sub.add_parser("train", help="train a NAHACO model (see --help of the subcommand)", add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER)
-    p.set_defaults(func=_train)
+    sub.add_parser("train", help="train a NAHACO model (options: python -m service train --help)")
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["train"]:  # the trainer parses its own options
+        from service.model.train import main as train_main
+
+        return train_main(argv[1:])
     args = parser.parse_args(argv)
     return args.func(args)
 

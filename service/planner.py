@@ -36,6 +36,7 @@ class NeuralHeuristic(Protocol):
     """What the planner needs of a learned heuristic (see service.store)."""
 
     ref: ModelRef
+    beta: float  # exponent of the heuristic in Eq. 2
 
     def heuristic(self, problem: Problem) -> np.ndarray:
         """(n, n) heuristic for the colony; legs off the candidate graph near zero."""
@@ -86,7 +87,7 @@ class Planner:
 
         problem = build_problem(request)
         eta = model.heuristic(problem) if model is not None else cm.expert_heuristic(problem.cost)
-        params = self._params(request, problem.n)
+        params = self._params(request, problem.n, model.beta if model is not None else None)
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
         criteria = [MaxRuntime(budget * _SOLVE_SHARE, start=start)]
         if opts.iterations is not None:
@@ -133,13 +134,14 @@ class Planner:
             if value is not None and value > limit:
                 raise InvalidRequest("out_of_range", f"{value} exceeds the limit {limit}", field)
 
-    def _params(self, request: PlanRequest, n: int) -> ColonyParams:
+    def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
         o = request.solver
         default_ants = 16 if o.local_search else max(16, min(64, n))
         return ColonyParams(
             n_ants=o.ants or default_ants,
             local_search=o.local_search,
             candidates=self.settings.candidates,
+            beta=beta if beta is not None else ColonyParams.beta,
         )
 
 

@@ -94,15 +94,18 @@ class Service:
     # ---------------------------------------------------------------- readiness
 
     def readiness(self) -> tuple[bool, dict]:
+        """Ready once the kernels are warm and the default model is loaded, or the
+        store is empty (expert-only mode, said in the body)."""
         model = self.store.default()
+        expert_only = model is None and self.store.expert_only()
         body = {
             "kernels_warm": self._warm.is_set(),
             "model": model.ref.model_dump() if model is not None else None,
-            "mode": "neural+expert" if model is not None else "expert-only",
+            "mode": "neural+expert" if model is not None else ("expert-only" if expert_only else "model-missing"),
         }
         if model is None:
             body["reason"] = self.store.empty_reason()
-        return self._warm.is_set(), body
+        return self._warm.is_set() and (model is not None or expert_only), body
 
     # ---------------------------------------------------------------- planning
 

@@ -63,6 +63,11 @@ class LoadedModel:
     manifest: Manifest
     module: torch.jit.ScriptModule
 
+    @property
+    def beta(self) -> float:
+        """Exponent of this heuristic in Eq. 2: the one it was trained with."""
+        return float(self.manifest.training.get("colony_beta", 1.0))
+
     def heuristic(self, problem: Problem) -> np.ndarray:
         """(n, n) heuristic: the network's value per candidate leg, ~0 elsewhere."""
         f = feats.build(problem, self.manifest.features.k)
@@ -184,6 +189,15 @@ class ModelStore:
                 "solver.model_version",
             )
         return model
+
+    def expert_only(self) -> bool:
+        """True when the store holds no version of the served model at all (nor a pin):
+        the service then plans with the expert heuristic and says so. A store whose
+        versions all failed to load is a fault, not expert-only mode."""
+        if self.pinned is not None:
+            return False
+        found, _ = _version_folders(self.root)
+        return not any(name == self.name for name, _, _ in found)
 
     def empty_reason(self) -> str:
         if not self.root.is_dir():

@@ -1,0 +1,308 @@
+"""CARL training of the NAHACO network on generated instances, and export to the store.
+
+    python -m service train --minutes 20 --version 1          # train and export v1
+    python -m service train --loss eq23 --minutes 5 --no-export --run-dir runs/eq23
+
+Each step samples ``ants`` tours per instance from the network's heuristic with the
+ACO rule (Eq. 2), costs them with Eq. 9 (congestion included) and follows the chosen
+loss (Eq. 23, signed or literal). Every ``val-every`` steps a fixed validation set is
+planned by the real colony (local search off) with the network's heuristic and with
+the expert one, same seeds and budget; the best checkpoint by that gap is exported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from service.aco import ColonyParams, MaxIterations, solve
+from service.config import get_settings
+from service.domain.cost import expert_heuristic
+from service.domain.problem import Problem, build_problem
+from service.domain.schemas import PlanRequest
+from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.model import features as feats
+from service.model import torchscript
+from service.model.carl import LOSSES, sample_tours, tour_costs
+from service.model.network import NahacoNet
+from service.store import sha256_of
+
+log = logging.getLogger("service.train")
+
+EXPERT_BETA = 2.0  # the colony's exponent for the expert heuristic (ColonyParams default)
+
+
+@dataclass
+class TrainConfig:
+    minutes: float = 20.0
+    steps: int = 100_000
+    loss: str = "carl"
+    ants: int = 20
+    batch: int = 4
+    lr: float = 1e-3
+    width: int = 32
+    layers: int = 12
+    k: int = 16
+    beta: float = 1.0  # exponent of the network's heuristic, in training and in the colony
+    min_size: int = 50
+    max_size: int = 200
+    pool: int = 192
+    val_every: int = 50
+    val_iterations: int = 40
+    seed: int = 0
+    run_dir: str = "runs/nahaco"
+    store: str = ""
+    name: str = "nahaco"
+    version: int = 1
+    export: bool = True
+
+
+@dataclass
+class Sample:
+    """One training instance, precomputed as tensors."""
+
+    problem: Problem
+    nodes: torch.Tensor
+    edge_index: torch.Tensor
+    edges: torch.Tensor
+    dynamic: torch.Tensor
+    cost: torch.Tensor
+    base: torch.Tensor  # off-candidate heuristic (n, n)
+
+
+def random_problem(rng: np.random.Generator, min_size: int, max_size: int) -> Problem:
+    """A warehouse (several levels, lifts, hot aisles, sometimes one-way) or a uniform TSP."""
+    n = int(rng.integers(min_size, max_size + 1))
+    seed = int(rng.integers(2**31))
+    if rng.random() < 0.4:
+        body = tsp_request(tsp_coords(n + 1, seed))
+    else:
+        levels = int(rng.integers(2, 5))
+        aisles = int(rng.integers(6, 13))
+        slots = max(12, math.ceil(1.5 * n / (levels * aisles)))
+        body = warehouse_request(n, seed, levels=levels, aisles=aisles, slots=slots,
+                                 one_way=bool(rng.random() < 0.3), hot_aisles=int(rng.integers(1, 4)))
+    return build_problem(PlanRequest.model_validate(body))
+
+
+def to_sample(problem: Problem, k: int) -> Sample:
+    f = feats.build(problem, k)
+    return Sample(
+        problem=problem,
+        nodes=torch.from_numpy(f.nodes),
+        edge_index=torch.from_numpy(f.edge_index),
+        edges=torch.from_numpy(f.edges),
+        dynamic=torch.from_numpy(f.dynamic),
+        cost=torch.from_numpy(problem.cost).float(),
+        base=torch.from_numpy(feats.off_candidate(problem.cost)).float(),
+    )
+
+
+def heuristic(model: torch.nn.Module, s: Sample) -> torch.Tensor:
+    """Dense (n, n) heuristic: the network's values on candidate legs (differentiable)."""
+    out = model(s.nodes, s.edge_index, s.edges, s.dynamic).clamp_min(feats.OFF_CANDIDATE)
+    eta = s.base.clone()
+    eta[s.edge_index[0], s.edge_index[1]] = out
+    return eta
+
+
+def validation_set(seed: int) -> list[Problem]:
+    """Fixed held-out instances: warehouses of 100 cargo (one one-way) and TSP100."""
+    out = []
+    for k in range(3):
+        body = warehouse_request(100, seed + k, levels=4, aisles=10, slots=20, one_way=(k == 2))
+        out.append(build_problem(PlanRequest.model_validate(body)))
+    for k in range(3):
+        out.append(build_problem(PlanRequest.model_validate(tsp_request(tsp_coords(101, seed + 10 + k)))))
+    return out
+
+
+def colony_cost(problem: Problem, eta: np.ndarray, beta: float, iterations: int, seed: int) -> float:
+    """The service's colony without local search, fixed iteration budget."""
+    params = ColonyParams(local_search=False, n_ants=32, beta=beta)
+    return solve(problem.cost, eta, params, MaxIterations(iterations), seed=seed).cost
+
+
+def validate(model: NahacoNet, problems: list[Problem], expert: list[float], cfg: TrainConfig) -> float:
+    """Mean relative cost of the network's heuristic vs the expert's: < 0 is better."""
+    model.eval()
+    ratios = []
+    with torch.inference_mode():
+        for p, ref in zip(problems, expert):
+            s = to_sample(p, cfg.k)
+            eta = heuristic(model, s).numpy().astype(np.float64)
+            ratios.append(colony_cost(p, eta, cfg.beta, cfg.val_iterations, seed=1) / ref - 1.0)
+    model.train()
+    return float(np.mean(ratios))
+
+
+def _plot(run: Path, train_rows: list[dict], val_rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    steps = [r["step"] for r in train_rows]
+    a.plot(steps, [r["loss"] for r in train_rows], lw=0.6, label="loss")
+    a.set_xlabel("step")
+    a.set_ylabel("loss")
+    a2 = a.twinx()
+    a2.plot(steps, [r["sample_cost_ratio"] for r in train_rows], color="tab:orange", lw=0.6)
+    a2.set_ylabel("sampled tour cost / greedy", color="tab:orange")
+    b.plot([r["step"] for r in val_rows], [100 * r["val_gap_vs_expert"] for r in val_rows], marker="o")
+    b.axhline(0, color="grey", lw=0.5)
+    b.set_xlabel("step")
+    b.set_ylabel("validation: colony cost vs expert (%)")
+    fig.tight_layout()
+    fig.savefig(run / "curves.png", dpi=110)
+    plt.close(fig)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _greedy_cost(cost: np.ndarray) -> float:
+    n = cost.shape[0]
+    seen = np.zeros(n, bool)
+    seen[0] = True
+    cur, total = 0, 0.0
+    for _ in range(n - 1):
+        row = np.where(seen, np.inf, cost[cur])
+        nxt = int(np.argmin(row))
+        total += cost[cur, nxt]
+        seen[nxt] = True
+        cur = nxt
+    return total + cost[cur, 0]
+
+
+def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path) -> Path:
+    """Script the model into ``store/<name>/<version>/`` with its manifest."""
+    folder = store / cfg.name / str(cfg.version)
+    folder.mkdir(parents=True, exist_ok=True)
+    model.eval()
+    scripted = torchscript.script(model)
+    path = folder / "model.pt"
+    scripted.save(str(path))
+    manifest = {
+        "name": cfg.name,
+        "version": cfg.version,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "sha256": sha256_of(path),
+        "features": feats.spec(cfg.k),
+        "network": {"width": cfg.width, "layers": cfg.layers, "parameters": sum(p.numel() for p in model.parameters())},
+        "training": {**asdict(cfg), "colony_beta": cfg.beta},
+        "metrics": metrics,
+    }
+    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return folder
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train; returns the metrics of the best checkpoint (and exports it if asked)."""
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    run = Path(cfg.run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    loss_fn = LOSSES[cfg.loss]
+
+    log.info("building %d training instances", cfg.pool)
+    pool = [to_sample(random_problem(rng, cfg.min_size, cfg.max_size), cfg.k) for _ in range(cfg.pool)]
+    greedy = [_greedy_cost(s.problem.cost) for s in pool]
+    val = validation_set(10_000 + cfg.seed)
+    val_expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in val]
+
+    f = feats.build(pool[0].problem, cfg.k)
+    model = NahacoNet(f.nodes.shape[1], f.edges.shape[1], f.dynamic.shape[1], cfg.width, cfg.layers)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-5)
+    train_rows: list[dict] = []
+    val_rows: list[dict] = []
+    best = {"val_gap_vs_expert": validate(model, val, val_expert, cfg), "step": 0}
+    val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
+    torch.save(model.state_dict(), run / "best.pt")
+    deadline = time.monotonic() + 60.0 * cfg.minutes
+    bar = tqdm(range(1, cfg.steps + 1), desc=f"train[{cfg.loss}]", unit="step")
+    for step in bar:
+        if time.monotonic() > deadline:
+            break
+        opt.zero_grad()
+        losses, ratios = [], []
+        for idx in rng.choice(len(pool), size=cfg.batch, replace=False):
+            s = pool[idx]
+            tours, logp = sample_tours(heuristic(model, s), cfg.ants, cfg.beta, gen)
+            costs = tour_costs(tours, s.cost)
+            loss = loss_fn(costs, logp) / cfg.batch
+            loss.backward()
+            losses.append(float(loss.detach()) * cfg.batch)
+            ratios.append(float(costs.mean()) / greedy[idx])
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        train_rows.append({"step": step, "loss": float(np.mean(losses)), "sample_cost_ratio": float(np.mean(ratios))})
+        bar.set_postfix(loss=f"{train_rows[-1]['loss']:+.4f}", cost=f"{train_rows[-1]['sample_cost_ratio']:.3f}",
+                        val=f"{100 * best['val_gap_vs_expert']:+.2f}%")
+        if step % cfg.val_every == 0:
+            gap = validate(model, val, val_expert, cfg)
+            val_rows.append({"step": step, "val_gap_vs_expert": gap})
+            torch.save(model.state_dict(), run / f"ckpt-{step}.pt")
+            if gap < best["val_gap_vs_expert"]:
+                best = {"val_gap_vs_expert": gap, "step": step}
+                torch.save(model.state_dict(), run / "best.pt")
+            _write_csv(run / "train.csv", train_rows)
+            _write_csv(run / "val.csv", val_rows)
+    bar.close()
+    _write_csv(run / "train.csv", train_rows)
+    _write_csv(run / "val.csv", val_rows)
+    _plot(run, train_rows, val_rows)
+
+    model.load_state_dict(torch.load(run / "best.pt"))
+    metrics = {
+        "val_gap_vs_expert": best["val_gap_vs_expert"],
+        "best_step": best["step"],
+        "steps_done": len(train_rows),
+        "val_instances": len(val),
+        "val_protocol": f"colony without local search, 32 ants, {cfg.val_iterations} iterations, seed 1",
+    }
+    (run / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if cfg.export:
+        store = Path(cfg.store) if cfg.store else get_settings().model_store
+        folder = export(model, cfg, metrics, store)
+        log.info("exported %s", folder)
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    defaults = TrainConfig()
+    ap = argparse.ArgumentParser(prog="python -m service train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    for name, value in asdict(defaults).items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            ap.add_argument("--no-" + name.replace("_", "-"), dest=name, action="store_false")
+        else:
+            ap.add_argument(flag, type=type(value), default=value)
+    if argv and argv[0] == "--":
+        argv = argv[1:]
+    args = ap.parse_args(argv)
+    if args.loss not in LOSSES:
+        ap.error(f"--loss must be one of {sorted(LOSSES)}")
+    metrics = train(TrainConfig(**vars(args)))
+    print(json.dumps(metrics, indent=2))
+    return 0

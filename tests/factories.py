@@ -1,0 +1,25 @@
+"""Small models exported into temporary stores, for the store, API and model tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from service.model import features as feats
+from service.model.network import NahacoNet
+from service.model.train import TrainConfig, export
+
+
+def tiny_net(seed: int = 0) -> NahacoNet:
+    torch.manual_seed(seed)
+    return NahacoNet(len(feats.NODE_FEATURES), len(feats.EDGE_FEATURES), len(feats.DYNAMIC_FEATURES),
+                     width=8, layers=2, att=4, hidden=8)
+
+
+def add_version(store: Path, version: int, name: str = "nahaco", seed: int = 0) -> Path:
+    """Export a tiny model as ``store/name/version``."""
+    cfg = TrainConfig(width=8, layers=2, k=8, version=version, name=name)
+    return export(tiny_net(seed), cfg, {"val_gap_vs_expert": -0.01 * version}, store)
+
+
