@@ -153,18 +153,27 @@ def _plot(run: Path, train_rows: list[dict], val_rows: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def smooth(v: list[float], w: int = 50) -> np.ndarray:
+        c = np.cumsum(np.insert(np.asarray(v, float), 0, 0.0))
+        return np.array([(c[i + 1] - c[max(0, i + 1 - w)]) / min(i + 1, w) for i in range(len(v))])
+
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     steps = [r["step"] for r in train_rows]
-    a.plot(steps, [r["loss"] for r in train_rows], lw=0.6, label="loss")
+    loss = [r["loss"] for r in train_rows]
+    ratio = [r["sample_cost_ratio"] for r in train_rows]
+    a.plot(steps, loss, lw=0.3, alpha=0.3, color="tab:blue")
+    a.plot(steps, smooth(loss), lw=1.2, color="tab:blue")
     a.set_xlabel("step")
-    a.set_ylabel("loss")
+    a.set_ylabel("loss (50-step mean)", color="tab:blue")
     a2 = a.twinx()
-    a2.plot(steps, [r["sample_cost_ratio"] for r in train_rows], color="tab:orange", lw=0.6)
+    a2.plot(steps, ratio, lw=0.3, alpha=0.3, color="tab:orange")
+    a2.plot(steps, smooth(ratio), lw=1.2, color="tab:orange")
     a2.set_ylabel("sampled tour cost / greedy", color="tab:orange")
     b.plot([r["step"] for r in val_rows], [100 * r["val_gap_vs_expert"] for r in val_rows], marker="o")
     b.axhline(0, color="grey", lw=0.5)
     b.set_xlabel("step")
     b.set_ylabel("validation: colony cost vs expert (%)")
+    fig.suptitle(f"NAHACO training ({run.name})", fontsize=10)
     fig.tight_layout()
     fig.savefig(run / "curves.png", dpi=110)
     plt.close(fig)

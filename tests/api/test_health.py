@@ -40,3 +40,20 @@ def test_metrics_count_plans(client):
     assert "nahaco_plan_latency_seconds_count 1.0" in text
     assert "nahaco_plan_stops_sum 4.0" in text
     assert "nahaco_pool_queue_depth 0.0" in text
+
+
+def test_planning_does_not_block_the_event_loop(client):
+    """While a plan runs on the pool, liveness still answers at once."""
+    import threading
+    import time
+
+    body = tiny_request()
+    body["solver"] = {"time_limit_ms": 1500, "seed": 1}
+    done = threading.Event()
+    t = threading.Thread(target=lambda: (client.post("/v1/plans", json=body), done.set()))
+    t.start()
+    time.sleep(0.3)
+    start = time.perf_counter()
+    assert client.get("/healthz").status_code == 200
+    assert time.perf_counter() - start < 0.5 and not done.is_set()
+    t.join()

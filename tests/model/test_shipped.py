@@ -1,0 +1,49 @@
+"""The model shipped in model_store/ loads, verifies and plans valid routes."""
+
+from __future__ import annotations
+
+import pytest
+from fastapi.testclient import TestClient
+
+from service.api.app import create_app
+from service.config import Settings
+from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.store import ModelStore
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+SHIPPED = Settings().model_store
+
+
+def test_shipped_store_has_a_verified_default():
+    store = ModelStore(SHIPPED)
+    report = store.reload()
+    assert not report["refused"], report["refused"]
+    model = store.default()
+    assert model is not None and model.ref.name == "nahaco" and model.ref.version >= 1
+    assert model.manifest.metrics["val_gap_vs_expert"] < 0, "the shipped model must beat the expert"
+
+
+@pytest.fixture(scope="module")
+def client():
+    with TestClient(create_app(Settings(model_store=SHIPPED, warmup=False))) as c:
+        yield c
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        tiny_request(heuristic="neural"),
+        warehouse_request(100, seed=77, levels=4, solver={"heuristic": "neural", "time_limit_ms": 1500, "seed": 3}),
+        warehouse_request(60, seed=78, levels=3, aisles=8, slots=14, one_way=True,
+                          solver={"heuristic": "neural", "time_limit_ms": 800, "local_search": False}),
+        tsp_request(tsp_coords(150, 9), solver={"heuristic": "neural", "time_limit_ms": 800}),
+    ],
+    ids=["tiny", "wh100", "wh60-oneway-no-ls", "tsp150"],
+)
+def test_neural_plans_are_valid(client, body):
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    check_plan(body, out)
+    assert out["model"]["name"] == "nahaco" and out["solver"]["heuristic"] == "neural"

@@ -1,0 +1,31 @@
+"""`python -m service plan FILE` prints the same response the HTTP path gives."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+
+def test_plan_command_prints_a_valid_plan(tmp_path):
+    path = tmp_path / "req.json"
+    body = tiny_request()
+    path.write_text(json.dumps(body))
+    out = subprocess.run([sys.executable, "-m", "service", "plan", str(path)], capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "NAHACO_MODEL_STORE": str(tmp_path / "none")})
+    assert out.returncode == 0, out.stderr
+    check_plan(body, json.loads(out.stdout))
+
+
+def test_plan_command_reports_bad_input(tmp_path):
+    path = tmp_path / "req.json"
+    body = tiny_request()
+    body["depot"] = "nowhere"
+    path.write_text(json.dumps(body))
+    out = subprocess.run([sys.executable, "-m", "service", "plan", str(path)], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 2 and json.loads(out.stderr.strip().splitlines()[-1])["error"]["field"] == "depot"
