@@ -109,7 +109,9 @@ class Planner:
                 seed=seed,
                 local_search=params.local_search,
                 time_limit_ms=limit_ms,
-                stopped_by="time_limit" if criteria[0].remaining() <= 0 else "iterations",
+                stopped_by="iterations"
+                if opts.iterations is not None and result.iterations >= opts.iterations
+                else "time_limit",
             ),
         )
         log.info("planned %d stops in %.1f ms, cost %.4f", problem.n - 1, elapsed, result.cost)
@@ -136,7 +138,7 @@ class Planner:
 
     def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
         o = request.solver
-        default_ants = 16 if o.local_search else max(16, min(64, n))
+        default_ants = ColonyParams.n_ants if o.local_search else max(16, min(64, n))
         return ColonyParams(
             n_ants=o.ants or default_ants,
             local_search=o.local_search,

@@ -20,15 +20,19 @@ from service.aco.stop import StoppingCriterion
 class ColonyParams:
     """Colony settings. Defaults are the ones the benchmarks in bench/ were run with."""
 
-    n_ants: int = 16
+    n_ants: int = 8
     beta: float = 2.0  # exponent of eta in Eq. 2 (the exponent of tau is 1)
     rho: float = 0.2  # evaporation of Eq. 3
     q: float = 1.0  # deposit constant of Eq. 5
     candidates: int = 12  # k of the candidate lists
     local_search: bool = True
-    ls_ants: int = 4  # best ants of each iteration that get local search
+    ls_ants: int = 2  # best ants of each iteration that get local search
     ils_kicks: int = -1  # double-bridge kicks on each iteration's best; -1: n
     max_segment: int = 50  # longest run a kick moves
+    # Every kick_best-th iteration the kicks go to the best-so-far tour (when it beats
+    # the iteration's best): alternating lets iterated local search deepen the best
+    # tour while the ants keep bringing new starts (see bench/RESULTS.md).
+    kick_best: int = 2
     p_best: float = 0.05  # MMAS: sets tau_min relative to tau_max
     restart_after: int = 30  # iterations without improvement before the pheromone resets
 
@@ -39,6 +43,8 @@ class ColonyParams:
             raise ValueError(f"rho must be in (0, 1), got {self.rho}")
         if self.candidates < 1:
             raise ValueError(f"candidates must be >= 1, got {self.candidates}")
+        if self.ls_ants < 0 or self.kick_best < 0:
+            raise ValueError(f"ls_ants and kick_best must be >= 0, got {self.ls_ants}, {self.kick_best}")
         if not 0.0 < self.p_best < 1.0:
             raise ValueError(f"p_best must be in (0, 1), got {self.p_best}")
 
@@ -170,6 +176,8 @@ def solve(
         it_best = int(np.argmin(costs))
         it_tour, it_cost = tours[it_best], float(costs[it_best])
         if ls is not None and kicks > 0:
+            if params.kick_best and iteration % params.kick_best == 0 and best_cost < it_cost:
+                it_tour, it_cost = best_tour.copy(), best_cost
             it_cost = ls.kick(it_tour, kicks, params.max_segment, int(rng.integers(2**31)))
         if it_cost < best_cost - 1e-12:
             best_tour, best_cost, stale = it_tour.copy(), it_cost, 0
