@@ -43,13 +43,14 @@ def main() -> None:
         gaps = defaultdict(list)
         for label, p in problems(name, args.instances, args.seed):
             _, ref, t_ref = lkh3(p.cost)
-            etas = {"expert": (expert_heuristic(p.cost), ColonyParams.beta),
-                    "neural": (model.heuristic(p), model.beta)}
+            heuristics = {"expert": (lambda p=p: expert_heuristic(p.cost), ColonyParams.beta),
+                          "neural": (lambda p=p: model.heuristic(p), model.beta)}
             line = [label]
-            for heur, (eta, beta) in etas.items():
+            for heur, (make_eta, beta) in heuristics.items():
                 off = ColonyParams(local_search=False, n_ants=args.ants, beta=beta)
-                c_off = solve(p.cost, eta, off, MaxIterations(args.iterations), seed=1).cost
-                c_on = solve(p.cost, eta, ColonyParams(beta=beta), MaxRuntime(t_ref), seed=1).cost
+                c_off = solve(p.cost, make_eta(), off, MaxIterations(args.iterations), seed=1).cost
+                clock = MaxRuntime(t_ref)  # the heuristic's own time counts against the budget
+                c_on = solve(p.cost, make_eta(), ColonyParams(beta=beta), clock, seed=1).cost
                 gaps[f"{heur} no-LS"].append(c_off / ref - 1)
                 gaps[f"{heur} +LS"].append(c_on / ref - 1)
                 line.append(f"{heur}: {100 * (c_off / ref - 1):+.2f}% / {100 * (c_on / ref - 1):+.3f}%")

@@ -93,9 +93,11 @@ def solvers(names: list[str]) -> dict[str, Solver]:
         model = store.default()
         if model is None:
             raise SystemExit("nahaco-neural needs a model in the store")
-        table["nahaco-neural"] = lambda p, t, s: solve(
-            p.cost, model.heuristic(p), ColonyParams(beta=model.beta), MaxRuntime(t), seed=s
-        ).cost
+        def neural(p: Problem, t: float, s: int) -> float:
+            clock = MaxRuntime(t)  # started before inference: the network's time counts
+            return solve(p.cost, model.heuristic(p), ColonyParams(beta=model.beta), clock, seed=s).cost
+
+        table["nahaco-neural"] = neural
     return {k: table[k] for k in names}
 
 

@@ -83,12 +83,16 @@ def _normalise_eta(eta: np.ndarray, beta: float) -> np.ndarray:
     return np.maximum(out, 1e-300)
 
 
+def _is_symmetric(cost: np.ndarray) -> bool:
+    return bool(np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12))
+
+
 class _LocalSearch:
     """Neighbour lists and symmetry of one cost matrix, shared by every call."""
 
     def __init__(self, cost: np.ndarray, k: int):
         self.cost = np.ascontiguousarray(cost, dtype=np.float64)
-        self.asym = not np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12)
+        self.asym = not _is_symmetric(cost)
         self.cand = candidate_lists(cost, k, largest=False)
         self.cand_in = candidate_lists(cost.T, k, largest=False) if self.asym else self.cand
 
@@ -152,10 +156,10 @@ def solve(
         return _trivial(n, cost)
 
     rng = np.random.default_rng(seed)
-    symmetric = np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12)
     eta_b = _normalise_eta(eta, params.beta)
     cand = candidate_lists(eta_b, params.candidates, largest=True)
     ls = _LocalSearch(cost, params.candidates) if params.local_search else None
+    symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
 
     tau = np.ones((n, n))

@@ -39,10 +39,6 @@ class Problem:
     def n(self) -> int:
         return len(self.stop_ids)
 
-    @property
-    def symmetric(self) -> bool:
-        return bool(np.allclose(self.cost, self.cost.T, rtol=1e-12, atol=1e-12))
-
     def leg_nodes(self, i: int, j: int) -> list[int] | None:
         """Graph nodes along leg i -> j, or None without a graph."""
         if self.paths is None or self.stop_nodes is None:

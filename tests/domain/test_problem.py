@@ -49,7 +49,8 @@ def test_hand_computed_legs(problem):
 
 
 def test_asymmetric_with_one_way_edge(problem):
-    assert not problem.symmetric
+    """The one-way c->g edge makes p1->p2 cheaper than p2->p1."""
+    assert problem.cost[1, 2] < problem.cost[2, 1]
 
 
 def test_metric_mode_without_graph():
