@@ -20,32 +20,35 @@ def _matrix(n: int, seed: int, asym: bool) -> np.ndarray:
     return c
 
 
+def _start(n: int, seed: int, asym: bool) -> tuple[np.ndarray, _LocalSearch, np.ndarray]:
+    """A cost matrix, its local search and a random tour to start from."""
+    c = _matrix(n, seed, asym)
+    return c, _LocalSearch(c, 8), np.random.default_rng(seed).permutation(n).astype(np.int32)
+
+
+def _assert_valid(tour: np.ndarray, cost: float, c: np.ndarray, bound: float) -> None:
+    """A permutation whose reported cost is its real cost, at most ``bound``."""
+    assert sorted(tour.tolist()) == list(range(len(c)))
+    assert cost <= bound + 1e-9
+    assert abs(cost - tour_cost(tour, c)) < 1e-9
+
+
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(5, 60), seed=st.integers(0, 10_000), asym=st.booleans())
 def test_descend_never_worsens_and_reports_true_cost(n, seed, asym):
     """The reported cost is the tour's real cost and no higher than the start."""
-    c = _matrix(n, seed, asym)
-    ls = _LocalSearch(c, 8)
-    tour = np.random.default_rng(seed).permutation(n).astype(np.int32)
+    c, ls, tour = _start(n, seed, asym)
     before = tour_cost(tour, c)
-    after = ls.descend(tour)
-    assert sorted(tour.tolist()) == list(range(n))
-    assert after <= before + 1e-9
-    assert abs(after - tour_cost(tour, c)) < 1e-9
+    _assert_valid(tour, ls.descend(tour), c, before)
 
 
 @settings(max_examples=25, deadline=None)
 @given(n=st.integers(8, 60), seed=st.integers(0, 10_000), asym=st.booleans())
 def test_kicks_keep_a_permutation_and_never_worsen(n, seed, asym):
     """Iterated local search returns a permutation no worse than its start."""
-    c = _matrix(n, seed, asym)
-    ls = _LocalSearch(c, 8)
-    tour = np.random.default_rng(seed).permutation(n).astype(np.int32)
+    c, ls, tour = _start(n, seed, asym)
     start = ls.descend(tour)
-    best = ls.kick(tour, 200, 10, seed)
-    assert sorted(tour.tolist()) == list(range(n))
-    assert best <= start + 1e-9
-    assert abs(best - tour_cost(tour, c)) < 1e-9
+    _assert_valid(tour, ls.kick(tour, 200, 10, seed), c, start)
 
 
 def test_asymmetric_local_optimum_beats_random_starts():
