@@ -5,12 +5,11 @@ from __future__ import annotations
 import logging
 import time
 import uuid
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, Result, solve
+from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, solve
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
@@ -49,15 +48,6 @@ class ModelSource(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class Plan:
-    """A planned request: the response and what it was computed from."""
-
-    response: PlanResponse
-    problem: Problem
-    result: Result
-
-
 class Planner:
     """Turns validated requests into plans. Thread-safe: it holds no per-plan state."""
 
@@ -66,9 +56,13 @@ class Planner:
         self.models = models
 
     def plan(self, request: PlanRequest) -> PlanResponse:
-        return self.plan_full(request).response
+        """Plan one request; the clock of its time limit starts here.
 
-    def plan_full(self, request: PlanRequest) -> Plan:
+        Raises
+        ------
+        InvalidRequest
+            For anything in the request that cannot be planned, naming the field.
+        """
         start = time.perf_counter()
         self._check_limits(request)
         opts = request.solver
@@ -115,7 +109,7 @@ class Planner:
             ),
         )
         log.info("planned %d stops in %.1f ms, cost %.4f", problem.n - 1, elapsed, result.cost)
-        return Plan(response, problem, result)
+        return response
 
     def _check_limits(self, request: PlanRequest) -> None:
         s, o = self.settings, request.solver
@@ -159,8 +153,7 @@ def _route(problem: Problem, tour: np.ndarray) -> Route:
             path = [g.ids[v] for v in nodes]
             edges = []
             for u, v in zip(nodes[:-1], nodes[1:]):
-                row = slice(g.weight.indptr[u], g.weight.indptr[u + 1])
-                a = g.weight.indptr[u] + int(np.flatnonzero(g.weight.indices[row] == v)[0])
+                a = g.arc(u, v)
                 edges.append(
                     LegEdge(
                         source=g.ids[u], target=g.ids[v], edge=int(g.arc_edge[a]),
@@ -185,4 +178,4 @@ def _route(problem: Problem, tour: np.ndarray) -> Route:
     )
 
 
-__all__ = ["DEPOT", "Plan", "Planner"]
+__all__ = ["DEPOT", "Planner"]

@@ -132,6 +132,7 @@ class ModelStore:
         self.pinned = pinned
         self._models: dict[tuple[str, int], LoadedModel] = {}
         self._refused: list[RefusedModel] = []
+        self._has_versions = False  # any version folder of `name` at the last scan
         self._lock = threading.Lock()
 
     def reload(self) -> dict:
@@ -155,6 +156,7 @@ class ModelStore:
                         models[(name, version)] = old
             self._models = models
             self._refused = refused
+            self._has_versions = any(name == self.name for name, _, _ in found)
             if self.default() is None:
                 log.warning("no servable model %r in %s: planning expert-only (%s)",
                             self.name, self.root, self.empty_reason())
@@ -194,10 +196,7 @@ class ModelStore:
         """True when the store holds no version of the served model at all (nor a pin):
         the service then plans with the expert heuristic and says so. A store whose
         versions all failed to load is a fault, not expert-only mode."""
-        if self.pinned is not None:
-            return False
-        found, _ = _version_folders(self.root)
-        return not any(name == self.name for name, _, _ in found)
+        return self.pinned is None and not self._has_versions
 
     def empty_reason(self) -> str:
         if not self.root.is_dir():

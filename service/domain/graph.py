@@ -36,6 +36,13 @@ class WarehouseGraph:
     def n_nodes(self) -> int:
         return len(self.ids)
 
+    def arc(self, u: int, v: int) -> int:
+        """Index of the arc u -> v in the per-arc arrays (the cheapest of parallel edges)."""
+        a = _arc(self.weight.indptr, self.weight.indices, u, v)
+        if a < 0:
+            raise KeyError(f"no arc {self.ids[u]!r} -> {self.ids[v]!r}")
+        return int(a)
+
 
 def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
     """Validate the warehouse and turn it into arrays.
