@@ -87,8 +87,9 @@ def _is_symmetric(cost: np.ndarray) -> bool:
     return bool(np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12))
 
 
-class _LocalSearch:
-    """Neighbour lists and symmetry of one cost matrix, shared by every call."""
+class LocalSearch:
+    """The compiled local search bound to one cost matrix: its neighbour lists and
+    symmetry are computed once and shared by every call."""
 
     def __init__(self, cost: np.ndarray, k: int):
         self.cost = np.ascontiguousarray(cost, dtype=np.float64)
@@ -158,7 +159,7 @@ def solve(
     rng = np.random.default_rng(seed)
     eta_b = _normalise_eta(eta, params.beta)
     cand = candidate_lists(eta_b, params.candidates, largest=True)
-    ls = _LocalSearch(cost, params.candidates) if params.local_search else None
+    ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
 
@@ -239,7 +240,7 @@ def solve_ils(
     if n <= 3:
         return _trivial(n, cost)
     rng = np.random.default_rng(seed)
-    ls = _LocalSearch(cost, candidates)
+    ls = LocalSearch(cost, candidates)
     greedy = np.ones((n, n))
     with np.errstate(divide="ignore"):
         eta = np.where(cost > 0, 1.0 / cost, 1e12)

@@ -27,6 +27,7 @@ import torch
 from tqdm import tqdm
 
 from service.aco import ColonyParams, MaxIterations, solve
+from service.aco.colony import LocalSearch
 from service.config import get_settings
 from service.domain.cost import expert_heuristic
 from service.domain.problem import Problem, build_problem
@@ -60,6 +61,8 @@ class TrainConfig:
     pool: int = 192
     val_every: int = 50
     val_iterations: int = 40
+    ls_weight: float = 0.0  # share of the cost after local search in each ant's cost
+    init: str = ""  # state dict to start from (fine-tuning)
     seed: int = 0
     run_dir: str = "runs/nahaco"
     store: str = ""
@@ -79,6 +82,7 @@ class Sample:
     dynamic: torch.Tensor
     cost: torch.Tensor
     base: torch.Tensor  # off-candidate heuristic (n, n)
+    ls: LocalSearch | None = None
 
 
 def random_problem(rng: np.random.Generator, min_size: int, max_size: int) -> Problem:
@@ -96,9 +100,10 @@ def random_problem(rng: np.random.Generator, min_size: int, max_size: int) -> Pr
     return build_problem(PlanRequest.model_validate(body))
 
 
-def to_sample(problem: Problem, k: int) -> Sample:
+def to_sample(problem: Problem, k: int, with_ls: bool = False) -> Sample:
     f = feats.build(problem, k)
     return Sample(
+        ls=LocalSearch(problem.cost, 12) if with_ls else None,
         problem=problem,
         nodes=torch.from_numpy(f.nodes),
         edge_index=torch.from_numpy(f.edge_index),
@@ -234,13 +239,16 @@ def train(cfg: TrainConfig) -> dict:
     loss_fn = LOSSES[cfg.loss]
 
     log.info("building %d training instances", cfg.pool)
-    pool = [to_sample(random_problem(rng, cfg.min_size, cfg.max_size), cfg.k) for _ in range(cfg.pool)]
+    with_ls = cfg.ls_weight > 0
+    pool = [to_sample(random_problem(rng, cfg.min_size, cfg.max_size), cfg.k, with_ls) for _ in range(cfg.pool)]
     greedy = [_greedy_cost(s.problem.cost) for s in pool]
     val = validation_set(10_000 + cfg.seed)
     val_expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in val]
 
     f = feats.build(pool[0].problem, cfg.k)
     model = NahacoNet(f.nodes.shape[1], f.edges.shape[1], f.dynamic.shape[1], cfg.width, cfg.layers)
+    if cfg.init:
+        model.load_state_dict(torch.load(cfg.init))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-5)
     train_rows: list[dict] = []
     val_rows: list[dict] = []
@@ -258,6 +266,9 @@ def train(cfg: TrainConfig) -> dict:
             s = pool[idx]
             tours, logp = sample_tours(heuristic(model, s), cfg.ants, cfg.beta, gen)
             costs = tour_costs(tours, s.cost)
+            if s.ls is not None:  # what each start becomes after the colony's local search
+                after = [s.ls.descend(t) for t in tours.numpy().astype(np.int32)]
+                costs = (1 - cfg.ls_weight) * costs + cfg.ls_weight * torch.tensor(after, dtype=costs.dtype)
             loss = loss_fn(costs, logp) / cfg.batch
             loss.backward()
             losses.append(float(loss.detach()) * cfg.batch)

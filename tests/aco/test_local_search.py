@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.aco.colony import _LocalSearch
+from service.aco.colony import LocalSearch
 from service.aco.local_search import tour_cost
 
 
@@ -20,10 +20,10 @@ def _matrix(n: int, seed: int, asym: bool) -> np.ndarray:
     return c
 
 
-def _start(n: int, seed: int, asym: bool) -> tuple[np.ndarray, _LocalSearch, np.ndarray]:
+def _start(n: int, seed: int, asym: bool) -> tuple[np.ndarray, LocalSearch, np.ndarray]:
     """A cost matrix, its local search and a random tour to start from."""
     c = _matrix(n, seed, asym)
-    return c, _LocalSearch(c, 8), np.random.default_rng(seed).permutation(n).astype(np.int32)
+    return c, LocalSearch(c, 8), np.random.default_rng(seed).permutation(n).astype(np.int32)
 
 
 def _assert_valid(tour: np.ndarray, cost: float, c: np.ndarray, bound: float) -> None:
@@ -54,7 +54,7 @@ def test_kicks_keep_a_permutation_and_never_worsen(n, seed, asym):
 def test_asymmetric_local_optimum_beats_random_starts():
     """On a directed matrix, the search ends far below random tours."""
     c = _matrix(80, 3, True)
-    ls = _LocalSearch(c, 10)
+    ls = LocalSearch(c, 10)
     rng = np.random.default_rng(0)
     tour = rng.permutation(80).astype(np.int32)
     assert ls.asym
