@@ -106,11 +106,6 @@ class LocalSearch:
         )
 
 
-def _remaining(stop: StoppingCriterion) -> float:
-    remaining = getattr(stop, "remaining", None)
-    return remaining() if callable(remaining) else float("inf")
-
-
 def _rotate_to_depot(tour: np.ndarray) -> np.ndarray:
     return np.roll(tour, -int(np.flatnonzero(tour == 0)[0])).astype(np.int32)
 
@@ -169,7 +164,6 @@ def solve(
     history: list[float] = []
     stale = iteration = 0
     exponent = params.p_best ** (1.0 / n)
-    last = time.perf_counter()
     while True:
         iteration += 1
         # Eq. 2: ants build tours on tau * eta^beta.
@@ -189,10 +183,8 @@ def solve(
         else:
             stale += 1
         history.append(best_cost)
-        now = time.perf_counter()
-        took, last = now - last, now
-        if stop(best_cost) or _remaining(stop) < 0.5 * took:
-            break  # (or the next iteration would overrun the deadline by more than half)
+        if stop(best_cost):
+            break
 
         # MAX-MIN bounds from the best cost so far.
         tau_max = 1.0 / (params.rho * best_cost) if best_cost > 0 else 1.0
@@ -248,13 +240,10 @@ def solve_ils(
     best = ls.descend(tour)
     history, rounds = [best], 0
     kicks = n if kicks_per_round < 0 else kicks_per_round
-    last = time.perf_counter()
     while True:
         rounds += 1
         best = ls.kick(tour, kicks, max_segment, int(rng.integers(2**31)))
         history.append(best)
-        now = time.perf_counter()
-        took, last = now - last, now
-        if stop(best) or _remaining(stop) < 0.5 * took:
+        if stop(best):
             break
     return Result(_rotate_to_depot(tour), float(tour_cost(tour, cost)), rounds, time.perf_counter() - start, history)

@@ -30,20 +30,26 @@ class MaxRuntime:
     """Stop once ``seconds`` have passed since ``start`` (default: construction).
 
     The clock starts when the criterion is made, not on its first call: the colony
-    asks only after its first iteration, which must count against the budget too.
+    asks only after its first iteration, which must count against the budget too. It
+    also stops early when another round as long as the last one (the time since the
+    previous call) would overrun the deadline by more than half that round.
     """
 
     def __init__(self, seconds: float, start: float | None = None):
         if seconds < 0:
             raise ValueError(f"seconds must be >= 0, got {seconds}")
         self.seconds = seconds
-        self.start = time.perf_counter() if start is None else start
+        self._last = time.perf_counter()
+        self.start = self._last if start is None else start
 
     def remaining(self) -> float:
         return self.seconds - (time.perf_counter() - self.start)
 
     def __call__(self, best_cost: float) -> bool:
-        return self.remaining() <= 0
+        now = time.perf_counter()
+        round_time, self._last = now - self._last, now
+        left = self.seconds - (now - self.start)
+        return left <= 0 or left < 0.5 * round_time
 
 
 class MultipleCriteria:
@@ -57,7 +63,3 @@ class MultipleCriteria:
     def __call__(self, best_cost: float) -> bool:
         # Ask every criterion, so iteration counters stay in step.
         return any([c(best_cost) for c in self.criteria])
-
-    def remaining(self) -> float:
-        times = [c.remaining() for c in self.criteria if isinstance(c, MaxRuntime)]
-        return min(times) if times else float("inf")

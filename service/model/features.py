@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.aco.colony import candidate_lists
+from service.domain.cost import expert_heuristic
 from service.domain.problem import Problem
 
 FEATURE_VERSION = 1
@@ -98,8 +99,7 @@ def off_candidate(cost: np.ndarray) -> np.ndarray:
     """(n, n) heuristic of the legs the network does not score: near zero, but ranked
     by the expert heuristic, so an ant whose candidates are all visited still prefers
     a near stop to a far one (in training and in the service alike)."""
-    with np.errstate(divide="ignore"):
-        h = np.where(cost > 0, 1.0 / cost, np.inf)
+    h = expert_heuristic(cost)
     finite = h[np.isfinite(h)]
     top = finite.max() if finite.size else 1.0
     return OFF_CANDIDATE * np.minimum(np.where(np.isfinite(h), h / top, 1.0), 1.0) + 1e-12

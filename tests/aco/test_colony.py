@@ -95,3 +95,12 @@ def test_candidate_lists_exclude_self_and_sort():
 def test_params_refuse_bad_values(bad):
     with pytest.raises(ValueError):
         ColonyParams(**bad)
+
+
+def test_max_runtime_stops_before_a_round_that_would_overrun():
+    """A 0.7 s round leaves 0.3 s of 1 s: another such round would overrun, so stop."""
+    quick = MaxRuntime(1.0)
+    assert not quick(0.0)
+    slow = MaxRuntime(1.0)
+    time.sleep(0.7)
+    assert slow(0.0)
