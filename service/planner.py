@@ -9,7 +9,7 @@ from typing import Protocol
 
 import numpy as np
 
-from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, solve
+from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, Result, solve
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
@@ -103,9 +103,7 @@ class Planner:
                 seed=seed,
                 local_search=params.local_search,
                 time_limit_ms=limit_ms,
-                stopped_by="iterations"
-                if opts.iterations is not None and result.iterations >= opts.iterations
-                else "time_limit",
+                stopped_by=_stopped_by(result, opts.iterations),
             ),
         )
         log.info("planned %d stops in %.1f ms, cost %.4f", problem.n - 1, elapsed, result.cost)
@@ -139,6 +137,12 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else ColonyParams.beta,
         )
+
+
+def _stopped_by(result: Result, iterations: int | None) -> str:
+    if result.exact:
+        return "exact"
+    return "iterations" if iterations is not None and result.iterations >= iterations else "time_limit"
 
 
 def _route(problem: Problem, tour: np.ndarray) -> Route:

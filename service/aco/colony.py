@@ -58,6 +58,7 @@ class Result:
     iterations: int
     runtime: float
     history: list[float] = field(default_factory=list)  # best cost after each iteration
+    exact: bool = False  # solved by enumeration (three stops or fewer): provably optimal
 
 
 def candidate_lists(score: np.ndarray, k: int, largest: bool) -> np.ndarray:
@@ -114,7 +115,7 @@ def _trivial(n: int, cost: np.ndarray) -> Result:
     tour = np.arange(n, dtype=np.int32)
     if n == 3 and cost[0, 2] + cost[2, 1] + cost[1, 0] < cost[0, 1] + cost[1, 2] + cost[2, 0]:
         tour = np.array([0, 2, 1], dtype=np.int32)
-    return Result(tour, float(tour_cost(tour, cost)), 0, 0.0)
+    return Result(tour, float(tour_cost(tour, cost)), 0, 0.0, exact=True)
 
 
 def solve(

@@ -153,7 +153,10 @@ class SolverReport(BaseModel):
     seed: int
     local_search: bool
     time_limit_ms: int | None
-    stopped_by: str
+    stopped_by: Literal["time_limit", "iterations", "exact"] = Field(
+        description="what ended the search: the time limit, the iteration cap, or nothing "
+        "(exact: three stops or fewer are enumerated, the tour is optimal)"
+    )
 
 
 class PlanResponse(BaseModel):

@@ -42,6 +42,20 @@ def test_seed_reproduces_the_plan(client, request_body):
     assert a["routes"] == b["routes"] and a["plan_id"] != b["plan_id"]
 
 
+def test_the_report_says_what_stopped_the_search(client, request_body):
+    """Iteration cap, time limit, or nothing to search: two cargo are enumerated."""
+    assert client.post("/v1/plans", json=request_body).json()["solver"]["stopped_by"] == "iterations"
+    timed = copy.deepcopy(request_body)
+    timed["solver"] = {"time_limit_ms": 50, "seed": 1}
+    assert client.post("/v1/plans", json=timed).json()["solver"]["stopped_by"] == "time_limit"
+    small = copy.deepcopy(request_body)
+    small["cargo"] = small["cargo"][:2]
+    small["solver"] = {"time_limit_ms": 500}
+    body = client.post("/v1/plans", json=small).json()
+    assert body["solver"]["stopped_by"] == "exact" and body["solver"]["iterations"] == 0
+    check_plan(small, body)
+
+
 def test_warehouse_100_cargo_4_levels(client):
     """The issue's acceptance case: 100 cargo on 4 levels, within the time limit."""
     req = warehouse_request(100, seed=11, levels=4, solver={"time_limit_ms": 1500, "seed": 1})
