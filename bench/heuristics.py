@@ -1,7 +1,8 @@
 """Neural vs expert heuristic in the same colony, same seeds, same budget.
 
-    python -m bench.heuristics                  # the table of bench/RESULTS.md
-    python -m bench.heuristics --instances 2 --seeds 1 --sets wh100 tsp200
+    python -m bench.heuristics --seed 5000 7000 9000 --csv runs.csv   # bench/RESULTS.md
+    python -m bench.heuristics --from-csv bench/figures/heuristics-runs.csv
+    python -m bench.heuristics --instances 2 --seeds 1 --sets wh100 tsp200   # a quick look
 
 Held-out instances (seeds no training run uses). Every instance is planned with each
 heuristic under every colony seed, in these regimes:
@@ -11,9 +12,10 @@ heuristic under every colony seed, in these regimes:
   the clock started before the heuristic is computed, so inference counts.
 
 Gaps are vs LKH-3 on the same matrix. With local search on, one run's gap moves by
-a tenth of a point from seed to seed, so a comparison on a few single runs says
-little: the summary pairs the two heuristics per instance (mean over seeds) and
-gives the mean difference with its 95% confidence interval.
+0.04 points on average from colony seed to colony seed (up to a quarter of a point),
+so a comparison of a few single runs says little: the summary pairs the two
+heuristics per instance (mean over seeds) and gives the mean difference with its
+95% confidence interval.
 """
 
 from __future__ import annotations
