@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import time
 import uuid
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -139,7 +139,7 @@ class Planner:
         )
 
 
-def _stopped_by(result: Result, iterations: int | None) -> str:
+def _stopped_by(result: Result, iterations: int | None) -> Literal["time_limit", "iterations", "exact"]:
     if result.exact:
         return "exact"
     return "iterations" if iterations is not None and result.iterations >= iterations else "time_limit"
