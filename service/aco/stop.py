@@ -12,6 +12,14 @@ class StoppingCriterion(Protocol):
         ...
 
 
+def progress(stop: StoppingCriterion) -> float:
+    """How far the search is towards ``stop``, in [0, 1] (0 where it cannot tell).
+
+    Annealing schedules read it, so they cool over whatever budget the caller set."""
+    fraction = getattr(stop, "progress", None)
+    return min(1.0, max(0.0, fraction())) if fraction is not None else 0.0
+
+
 class MaxIterations:
     """Stop after ``max_iterations`` colony iterations."""
 
@@ -24,6 +32,9 @@ class MaxIterations:
     def __call__(self, best_cost: float) -> bool:
         self._done += 1
         return self._done > self.max_iterations
+
+    def progress(self) -> float:
+        return self._done / self.max_iterations
 
 
 class MaxRuntime:
@@ -45,6 +56,9 @@ class MaxRuntime:
     def remaining(self) -> float:
         return self.seconds - (time.perf_counter() - self.start)
 
+    def progress(self) -> float:
+        return (time.perf_counter() - self.start) / self.seconds if self.seconds > 0 else 1.0
+
     def __call__(self, best_cost: float) -> bool:
         now = time.perf_counter()
         round_time, self._last = now - self._last, now
@@ -63,3 +77,6 @@ class MultipleCriteria:
     def __call__(self, best_cost: float) -> bool:
         # Ask every criterion, so iteration counters stay in step.
         return any([c(best_cost) for c in self.criteria])
+
+    def progress(self) -> float:
+        return max(progress(c) for c in self.criteria)

@@ -1,0 +1,216 @@
+"""The fleet colony: MAX-MIN ACO (Eq. 2-5) over capacitated multi-route solutions.
+
+Each iteration the ants build routes vehicle by vehicle on tau * eta^beta (Eq. 2), the
+best of them descend by local search, and a simulated-annealing chain of ruin and
+recreate steps carries the search on from the better of its own state and the
+iteration's best ant. The pheromone evaporates (Eq. 3) and the iteration-best or
+best-so-far plan deposits Q / cost on its arcs (Eq. 4-5), as in the single-tour colony.
+Knows nothing of warehouses or HTTP: it takes a :class:`FleetData` and a heuristic.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.aco.colony import _normalise_eta
+from service.aco.route_search import construct, local_search, ruin_recreate
+from service.aco.routes import (
+    FleetData,
+    Sol,
+    clear,
+    copy_sol,
+    get_routes,
+    new_scratch,
+    new_sol,
+    plan_cost,
+    recount,
+)
+from service.aco.stop import StoppingCriterion, progress
+
+
+@dataclass(frozen=True)
+class FleetParams:
+    """Fleet colony settings; defaults are the ones bench/fleet.py was run with."""
+
+    n_ants: int = 4
+    beta: float = 2.0  # exponent of eta in Eq. 2
+    rho: float = 0.2  # evaporation, Eq. 3
+    q: float = 1.0  # deposit constant, Eq. 5
+    candidates: int = 12  # construction candidate lists
+    neighbours: int = 20  # granular local-search neighbourhood
+    local_search: bool = True
+    ls_ants: int = 1  # best ants of each iteration that get local search
+    chain: int = -1  # ruin-and-recreate steps per iteration; -1: 2 x customers
+    avg_removed: float = 10.0  # SISR c-bar: customers removed per step on average
+    max_string: int = 10  # SISR L-max
+    blink: float = 0.01  # SISR blink rate of recreate
+    t_start: float = 0.1  # annealing temperature at the start, x the mean leg cost
+    t_end: float = 0.002  # ... and at the end of the budget
+    p_best: float = 0.05
+    restart_after: int = 30
+
+    def __post_init__(self) -> None:
+        if self.n_ants < 1:
+            raise ValueError(f"n_ants must be >= 1, got {self.n_ants}")
+        if not 0.0 < self.rho < 1.0:
+            raise ValueError(f"rho must be in (0, 1), got {self.rho}")
+        if self.candidates < 1 or self.neighbours < 1:
+            raise ValueError(f"candidates and neighbours must be >= 1, got {self.candidates}, {self.neighbours}")
+        if not 0.0 <= self.blink < 1.0:
+            raise ValueError(f"blink must be in [0, 1), got {self.blink}")
+        if self.t_start < 0 or self.t_end < 0:
+            raise ValueError("temperatures must be >= 0")
+
+
+@dataclass(frozen=True)
+class FleetResult:
+    """Best plan found: customer places per vehicle, in visiting order."""
+
+    routes: list[list[int]]
+    unserved: list[int]
+    cost: float  # static leg costs plus induced congestion
+    induced: float
+    iterations: int
+    runtime: float
+    history: list[float] = field(default_factory=list)
+
+
+def _customer_lists(score: np.ndarray, custs: np.ndarray, k: int) -> np.ndarray:
+    """(M, k) int32: per place the k customers of lowest score (self excluded), -1 padded."""
+    m = score.shape[0]
+    k = max(1, min(k, len(custs)))
+    sub = score[:, custs].astype(np.float64, copy=True)
+    sub[custs, np.arange(len(custs))] = np.inf
+    order = np.argsort(sub, axis=1, kind="stable")[:, :k]
+    out = custs[order].astype(np.int32)
+    out[np.take_along_axis(sub, order, axis=1) == np.inf] = -1
+    return out.reshape(m, k)
+
+
+def _ordered(s: Sol) -> tuple[float, float]:
+    return float(s.obj[0]), float(plan_cost(s))
+
+
+def solve_fleet(
+    data: FleetData,
+    eta: np.ndarray,
+    params: FleetParams,
+    stop: StoppingCriterion,
+    seed: int = 0,
+) -> FleetResult:
+    """Plan the customers of ``data`` over its vehicles.
+
+    Parameters
+    ----------
+    data
+        The problem (places, vehicles, capacities, flows); see :func:`make_data`.
+    eta
+        (M, M) heuristic of Eq. 2 over places (expert 1/cost, or the network's).
+    params
+        Colony settings.
+    stop
+        Asked after every iteration; ``progress()`` on it sets the annealing schedule.
+    seed
+        Seeds every random draw: the same seed and work budget give the same plan.
+    """
+    start = time.perf_counter()
+    m = data.cost.shape[0]
+    if eta.shape != (m, m):
+        raise ValueError(f"eta must be ({m}, {m}), got {eta.shape}")
+    custs = np.flatnonzero(data.priority > 0).astype(np.int32)
+    best = new_sol(data)
+    if custs.size == 0:
+        return FleetResult(get_routes(data, best), [], 0.0, 0.0, 0, time.perf_counter() - start)
+    rng = np.random.default_rng(seed)
+
+    eta_b = _normalise_eta(eta, params.beta)
+    cand = _customer_lists(-eta_b, custs, params.candidates)
+    sym = data.cost + data.cost.T
+    nbr = _customer_lists(sym, custs, params.neighbours)
+    adj_score = sym.copy()
+    np.fill_diagonal(adj_score, -1.0)  # each customer first in its own list
+    adj = custs[np.argsort(adj_score[:, custs], axis=1, kind="stable")].astype(np.int32)
+
+    ants = [new_sol(data) for _ in range(params.n_ants)]
+    cur, save = new_sol(data), new_sol(data)
+    scratch = new_scratch(data)
+    chain = 2 * len(custs) if params.chain < 0 else params.chain
+
+    tau = np.ones((m, m))
+    tau_max = tau_min = 1.0
+    exponent = params.p_best ** (1.0 / max(2, len(custs)))
+    history: list[float] = []
+    have_best = False
+    stale = iteration = 0
+    while True:
+        iteration += 1
+        # Eq. 2: ants build plans on tau * eta^beta; the best descend.
+        for ant in ants:
+            clear(data, ant)
+            construct(data, ant, scratch, tau, eta_b, cand, custs, int(rng.integers(2**31)))
+            recount(data, ant)
+        ants.sort(key=_ordered)
+        if params.local_search:
+            for ant in ants[: params.ls_ants]:
+                local_search(data, ant, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
+            ants.sort(key=_ordered)
+        it_best = ants[0]
+        if not have_best or _ordered(it_best) < _ordered(cur):
+            copy_sol(it_best, cur, True)
+        if not have_best or _ordered(it_best) < _ordered(best):
+            copy_sol(it_best, best, True)
+            have_best = True
+        before = _ordered(best)
+        if params.local_search and chain > 0:
+            legs_per_route = (len(custs) + max(1, int((best.rlen > 0).sum()))) or 1
+            mean_leg = max(plan_cost(best), 1e-12) / legs_per_route
+            t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
+            frac = progress(stop)
+            t_hi = t0 * (t1 / t0) ** frac if t0 > 0 else 0.0
+            t_lo = t0 * (t1 / t0) ** min(1.0, frac + 0.02) if t0 > 0 else 0.0
+            ruin_recreate(
+                data, cur, best, save, scratch, adj, custs, chain, t_hi, t_lo,
+                params.avg_removed, params.max_string, params.blink, int(rng.integers(2**31)),
+            )
+            local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
+        stale = 0 if _ordered(best) < before else stale + 1
+        history.append(float(plan_cost(best)))
+        if stop(float(plan_cost(best))):
+            break
+
+        # MAX-MIN bounds (Eq. 3-5 with limits), from the best plan's cost.
+        best_cost = float(plan_cost(best))
+        tau_max = 1.0 / (params.rho * best_cost) if best_cost > 0 else 1.0
+        tau_min = tau_max * (1.0 - exponent) / ((len(custs) / 2.0 - 1.0 + 1e-9) * exponent)
+        if iteration == 1 or stale >= params.restart_after:
+            tau.fill(tau_max)
+            stale = 0
+            continue
+        tau *= 1.0 - params.rho
+        dep = best if iteration % 5 == 0 else it_best
+        _deposit(tau, data, dep, params.q / max(float(plan_cost(dep)), 1e-12))
+        np.clip(tau, tau_min, tau_max, out=tau)
+
+    routes = get_routes(data, best)
+    unserved = [int(x) for x in custs if best.route[x] < 0]
+    return FleetResult(
+        routes=routes, unserved=unserved, cost=float(plan_cost(best)), induced=float(best.obj[1]),
+        iterations=iteration, runtime=time.perf_counter() - start, history=history,
+    )
+
+
+def _deposit(tau: np.ndarray, data: FleetData, s: Sol, amount: float) -> None:
+    """Eq. 4-5: Q / cost on every arc (between places) of the plan."""
+    m = data.cost.shape[0]
+    k = data.v_cap.shape[0]
+    for r in range(k):
+        if s.rlen[r] == 0:
+            continue
+        a = m + 2 * r
+        while a != m + 2 * r + 1:
+            b = int(s.succ[a])
+            tau[data.loc[a], data.loc[b]] += amount
+            a = b

@@ -1,0 +1,821 @@
+"""Compiled search on multi-route solutions: moves, local search, ruin and recreate.
+
+Moves (granular: u against the k nearest customers v): relocate u after / before v,
+relocate a chain of 2-3 customers (forwards or reversed), swap, 2-opt* (exchange route
+tails, no reversal, so one-way costs stay exact), intra-route 2-opt (reversal priced
+by the backward prefix sums), and moving u into an empty route. Every move checks
+each vehicle's capacity (weight, size, items) and distance limit, and is priced by its
+exact change of the plan cost: the static leg costs from prefix sums, and, when flows
+are on, the change of the induced congestion I by applying and reverting its leg
+changes (:mod:`service.aco.routes`). The cached arc prices only serve a lower bound
+that skips moves which cannot improve; they never price a move.
+
+Ruin and recreate follows SISR (Christiaens & Vanden Berghe 2020): remove strings of
+adjacent customers from a few routes near a random seed customer, reinsert every
+removed or unserved customer at its cheapest feasible place (with blinks), and
+accept by simulated annealing on the lexicographic objective (unserved priority,
+then cost).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from service.aco.routes import (
+    EPS,
+    inline,
+    kernel,
+    apply_legs,
+    better,
+    c,
+    copy_sol,
+    dd,
+    fits,
+    flow_delta,
+    plan_cost,
+    price,
+    push,
+    push_chain,
+    refresh,
+    refresh_prices,
+    revert_legs,
+)
+
+# ------------------------------------------------------------------ moves
+
+
+@kernel
+def _commit(d, s, legs, n, r1, r2):  # pragma: no cover
+    """After relinking: flows (their exact change of I) first, then the prefix sums."""
+    if d.flow_on:
+        s.obj[1] += apply_legs(d, s, legs, n)
+    refresh(d, s, r1)
+    if r2 != r1:
+        refresh(d, s, r2)
+
+
+@kernel
+def _dist_ok(d, s, r, extra):  # pragma: no cover
+    return s.rdist[r] + extra <= d.v_maxdist[r] + EPS
+
+
+@inline
+def relocate(d, s, u, v, legs):  # pragma: no cover
+    """Move customer u to just after node v (a customer or a start sentinel)."""
+    m = d.cost.shape[0]
+    ru = s.route[u]
+    rv = s.route[v]
+    pu = s.pred[u]
+    x = s.succ[u]
+    if v == u or v == pu or v >= m and (v - m) % 2 == 1:
+        return False
+    y = s.succ[v]
+    lu = d.loc[u]
+    delta = c(d, pu, x) - c(d, pu, u) - c(d, u, x) + c(d, v, u) + c(d, u, y) - c(d, v, y)
+    if ru != rv:
+        if not fits(d, s, rv, d.demand[lu, 0], d.demand[lu, 1], d.demand[lu, 2]):
+            return False
+        if not _dist_ok(d, s, rv, dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
+            return False
+        if not _dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)):
+            return False
+    elif not _dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)
+                      + dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
+        return False
+    n = 0
+    if d.flow_on:
+        if delta - s.cp[pu] - s.cp[u] - s.cp[v] > -EPS:
+            return False
+        n = push(legs, n, ru, pu, u, -1)
+        n = push(legs, n, ru, u, x, -1)
+        n = push(legs, n, ru, pu, x, 1)
+        n = push(legs, n, rv, v, y, -1)
+        n = push(legs, n, rv, v, u, 1)
+        n = push(legs, n, rv, u, y, 1)
+        delta += flow_delta(d, s, legs, n)
+    if delta > -EPS:
+        return False
+    s.succ[pu] = x
+    s.pred[x] = pu
+    s.succ[v] = u
+    s.pred[u] = v
+    s.succ[u] = y
+    s.pred[y] = u
+    s.route[u] = rv
+    _commit(d, s, legs, n, ru, rv)
+    return True
+
+
+@inline
+def swap(d, s, u, v, legs):  # pragma: no cover
+    """Exchange the places of customers u and v (not adjacent)."""
+    if u == v or s.succ[u] == v or s.succ[v] == u:
+        return False
+    ru = s.route[u]
+    rv = s.route[v]
+    pu = s.pred[u]
+    x = s.succ[u]
+    pv = s.pred[v]
+    y = s.succ[v]
+    delta = (c(d, pu, v) + c(d, v, x) + c(d, pv, u) + c(d, u, y)
+             - c(d, pu, u) - c(d, u, x) - c(d, pv, v) - c(d, v, y))
+    du = dd(d, pu, v) + dd(d, v, x) - dd(d, pu, u) - dd(d, u, x)
+    dv = dd(d, pv, u) + dd(d, u, y) - dd(d, pv, v) - dd(d, v, y)
+    if ru != rv:
+        lu = d.loc[u]
+        lv = d.loc[v]
+        w0 = d.demand[lv, 0] - d.demand[lu, 0]
+        w1 = d.demand[lv, 1] - d.demand[lu, 1]
+        w2 = d.demand[lv, 2] - d.demand[lu, 2]
+        if not fits(d, s, ru, w0, w1, w2) or not fits(d, s, rv, -w0, -w1, -w2):
+            return False
+        if not _dist_ok(d, s, ru, du) or not _dist_ok(d, s, rv, dv):
+            return False
+    elif not _dist_ok(d, s, ru, du + dv):
+        return False
+    n = 0
+    if d.flow_on:
+        if delta - s.cp[pu] - s.cp[u] - s.cp[pv] - s.cp[v] > -EPS:
+            return False
+        n = push(legs, n, ru, pu, u, -1)
+        n = push(legs, n, ru, u, x, -1)
+        n = push(legs, n, ru, pu, v, 1)
+        n = push(legs, n, ru, v, x, 1)
+        n = push(legs, n, rv, pv, v, -1)
+        n = push(legs, n, rv, v, y, -1)
+        n = push(legs, n, rv, pv, u, 1)
+        n = push(legs, n, rv, u, y, 1)
+        delta += flow_delta(d, s, legs, n)
+    if delta > -EPS:
+        return False
+    s.succ[pu] = v
+    s.pred[v] = pu
+    s.succ[v] = x
+    s.pred[x] = v
+    s.succ[pv] = u
+    s.pred[u] = pv
+    s.succ[u] = y
+    s.pred[y] = u
+    s.route[u] = rv
+    s.route[v] = ru
+    _commit(d, s, legs, n, ru, rv)
+    return True
+
+
+@inline
+def two_opt_star(d, s, a, b, legs):  # pragma: no cover
+    """Exchange the tails after nodes a and b of two routes (arcs keep their direction).
+
+    New routes: start_a .. a, succ b .. last_b, end_a and start_b .. b, succ a .. last_a,
+    end_b."""
+    m = d.cost.shape[0]
+    ra = s.route[a]
+    rb = s.route[b]
+    if ra == rb:
+        return False
+    ea = m + 2 * ra + 1
+    eb = m + 2 * rb + 1
+    if a == ea or b == eb:
+        return False
+    xa = s.succ[a]
+    xb = s.succ[b]
+    empty_a = xa == ea
+    empty_b = xb == eb
+    if empty_a and empty_b:
+        return False
+    la = s.pred[ea]
+    lb = s.pred[eb]
+    if empty_b:
+        new_a = s.cc[a] + c(d, a, ea)
+        dist_a = s.cd[a] + dd(d, a, ea)
+    else:
+        new_a = s.cc[a] + c(d, a, xb) + s.cc[lb] - s.cc[xb] + c(d, lb, ea)
+        dist_a = s.cd[a] + dd(d, a, xb) + s.cd[lb] - s.cd[xb] + dd(d, lb, ea)
+    if empty_a:
+        new_b = s.cc[b] + c(d, b, eb)
+        dist_b = s.cd[b] + dd(d, b, eb)
+    else:
+        new_b = s.cc[b] + c(d, b, xa) + s.cc[la] - s.cc[xa] + c(d, la, eb)
+        dist_b = s.cd[b] + dd(d, b, xa) + s.cd[la] - s.cd[xa] + dd(d, la, eb)
+    if dist_a > d.v_maxdist[ra] + EPS or dist_b > d.v_maxdist[rb] + EPS:
+        return False
+    for q in range(3):
+        if s.cl[a, q] + s.load[rb, q] - s.cl[b, q] > d.v_cap[ra, q] + EPS:
+            return False
+        if s.cl[b, q] + s.load[ra, q] - s.cl[a, q] > d.v_cap[rb, q] + EPS:
+            return False
+    delta = new_a + new_b - s.rcost[ra] - s.rcost[rb]
+    n = 0
+    if d.flow_on:
+        if delta - (s.ccp[ea] - s.ccp[a]) - (s.ccp[eb] - s.ccp[b]) > -EPS:
+            return False
+        n = push_chain(s, legs, n, ra, a, ea, -1, False)
+        n = push_chain(s, legs, n, rb, b, eb, -1, False)
+        if empty_b:
+            n = push(legs, n, ra, a, ea, 1)
+        else:
+            n = push(legs, n, ra, a, xb, 1)
+            n = push_chain(s, legs, n, ra, xb, lb, 1, False)
+            n = push(legs, n, ra, lb, ea, 1)
+        if empty_a:
+            n = push(legs, n, rb, b, eb, 1)
+        else:
+            n = push(legs, n, rb, b, xa, 1)
+            n = push_chain(s, legs, n, rb, xa, la, 1, False)
+            n = push(legs, n, rb, la, eb, 1)
+        delta += flow_delta(d, s, legs, n)
+    if delta > -EPS:
+        return False
+    if empty_b:
+        s.succ[a] = ea
+        s.pred[ea] = a
+    else:
+        s.succ[a] = xb
+        s.pred[xb] = a
+        s.succ[lb] = ea
+        s.pred[ea] = lb
+    if empty_a:
+        s.succ[b] = eb
+        s.pred[eb] = b
+    else:
+        s.succ[b] = xa
+        s.pred[xa] = b
+        s.succ[la] = eb
+        s.pred[eb] = la
+    _commit(d, s, legs, n, ra, rb)
+    return True
+
+
+@kernel
+def _reverse_run(s, first, last):  # pragma: no cover
+    """Reverse the run first..last of one route in place (links only)."""
+    before = s.pred[first]
+    after = s.succ[last]
+    x = first
+    while True:
+        nxt = s.succ[x]
+        s.succ[x] = s.pred[x]
+        s.pred[x] = nxt
+        if x == last:
+            break
+        x = nxt
+    s.succ[before] = last
+    s.pred[last] = before
+    s.succ[first] = after
+    s.pred[after] = first
+
+
+@inline
+def two_opt(d, s, u, v, legs):  # pragma: no cover
+    """Within one route (u before v): reverse succ u .. v, creating the arc u -> v."""
+    r = s.route[u]
+    x = s.succ[u]
+    if x == v or s.route[v] != r or s.pos[u] >= s.pos[v]:
+        return False
+    y = s.succ[v]
+    delta = (c(d, u, v) + c(d, x, y) - c(d, u, x) - c(d, v, y)
+             + s.ccr[v] - s.ccr[x] - s.cc[v] + s.cc[x])
+    extra = (dd(d, u, v) + dd(d, x, y) - dd(d, u, x) - dd(d, v, y)
+             + s.cdr[v] - s.cdr[x] - s.cd[v] + s.cd[x])
+    if not _dist_ok(d, s, r, extra):
+        return False
+    n = 0
+    if d.flow_on:
+        if delta - (s.ccp[y] - s.ccp[u]) > -EPS:
+            return False
+        n = push_chain(s, legs, n, r, u, y, -1, False)
+        n = push(legs, n, r, u, v, 1)
+        n = push_chain(s, legs, n, r, x, v, 1, True)
+        n = push(legs, n, r, x, y, 1)
+        delta += flow_delta(d, s, legs, n)
+    if delta > -EPS:
+        return False
+    _reverse_run(s, x, v)
+    _commit(d, s, legs, n, r, r)
+    return True
+
+
+@inline
+def or_opt(d, s, u, length, v, rev, legs):  # pragma: no cover
+    """Move the chain of ``length`` customers from u to just after node v
+    (reversed with ``rev``)."""
+    m = d.cost.shape[0]
+    ru = s.route[u]
+    rv = s.route[v]
+    z = u
+    for _ in range(length - 1):
+        z = s.succ[z]
+        if z >= m:
+            return False
+    if v >= m and (v - m) % 2 == 1:
+        return False
+    if rv == ru and s.pos[u] <= s.pos[v] <= s.pos[z]:
+        return False
+    pu = s.pred[u]
+    nz = s.succ[z]
+    if v == pu and not rev:
+        return False
+    y = s.succ[v]
+    if y == u:
+        y = nz
+    inner = s.cc[z] - s.cc[u]
+    inner_d = s.cd[z] - s.cd[u]
+    if rev:
+        inner_new = s.ccr[z] - s.ccr[u]
+        inner_new_d = s.cdr[z] - s.cdr[u]
+        first = z
+        last = u
+    else:
+        inner_new = inner
+        inner_new_d = inner_d
+        first = u
+        last = z
+    if v == pu:  # reversed in place
+        delta = c(d, pu, z) + inner_new + c(d, u, nz) - c(d, pu, u) - inner - c(d, z, nz)
+        ext_u = dd(d, pu, z) + inner_new_d + dd(d, u, nz) - dd(d, pu, u) - inner_d - dd(d, z, nz)
+        ext_v = 0.0
+    else:
+        rem = c(d, pu, nz) - c(d, pu, u) - inner - c(d, z, nz)
+        ins = c(d, v, first) + inner_new + c(d, last, y) - c(d, v, y)
+        delta = rem + ins
+        ext_u = dd(d, pu, nz) - dd(d, pu, u) - inner_d - dd(d, z, nz)
+        ext_v = dd(d, v, first) + inner_new_d + dd(d, last, y) - dd(d, v, y)
+    if ru != rv:
+        w0 = s.cl[z, 0] - s.cl[pu, 0]
+        w1 = s.cl[z, 1] - s.cl[pu, 1]
+        w2 = s.cl[z, 2] - s.cl[pu, 2]
+        if not fits(d, s, rv, w0, w1, w2):
+            return False
+        if not _dist_ok(d, s, ru, ext_u) or not _dist_ok(d, s, rv, ext_v):
+            return False
+    elif not _dist_ok(d, s, ru, ext_u + ext_v):
+        return False
+    n = 0
+    if d.flow_on:
+        if delta - (s.ccp[nz] - s.ccp[pu]) - s.cp[v] > -EPS:
+            return False
+        n = push_chain(s, legs, n, ru, pu, nz, -1, False)
+        if v == pu:
+            n = push(legs, n, ru, pu, z, 1)
+            n = push_chain(s, legs, n, ru, u, z, 1, True)
+            n = push(legs, n, ru, u, nz, 1)
+        else:
+            n = push(legs, n, ru, pu, nz, 1)
+            n = push(legs, n, rv, v, y, -1)
+            n = push(legs, n, rv, v, first, 1)
+            n = push_chain(s, legs, n, rv, u, z, 1, rev)
+            n = push(legs, n, rv, last, y, 1)
+        delta += flow_delta(d, s, legs, n)
+    if delta > -EPS:
+        return False
+    # Unlink the chain, then link it after v.
+    s.succ[pu] = nz
+    s.pred[nz] = pu
+    if v == pu:
+        y = nz
+    if rev:
+        x = u
+        while True:  # flip the chain's own links
+            nxt = s.succ[x]
+            s.succ[x] = s.pred[x]
+            s.pred[x] = nxt
+            if x == z:
+                break
+            x = nxt
+    s.succ[v] = first
+    s.pred[first] = v
+    s.succ[last] = y
+    s.pred[y] = last
+    x = first
+    while True:
+        s.route[x] = rv
+        if x == last:
+            break
+        x = s.succ[x]
+    _commit(d, s, legs, n, ru, rv)
+    return True
+
+
+@kernel
+def _try_pair(d, s, u, v, legs):  # pragma: no cover
+    """The moves between customer u and its neighbour v; True once one improved."""
+    m = d.cost.shape[0]
+    if relocate(d, s, u, v, legs):
+        return True
+    pv = s.pred[v]
+    if pv != u and relocate(d, s, u, pv, legs):
+        return True
+    if swap(d, s, u, v, legs):
+        return True
+    for length in range(2, 4):
+        if or_opt(d, s, u, length, v, False, legs) or or_opt(d, s, u, length, v, True, legs):
+            return True
+    ru = s.route[u]
+    rv = s.route[v]
+    if ru != rv:
+        if two_opt_star(d, s, u, pv, legs) or two_opt_star(d, s, v, s.pred[u], legs):
+            return True
+        if two_opt_star(d, s, u, v, legs):
+            return True
+    elif s.pos[u] < s.pos[v]:
+        if two_opt(d, s, u, v, legs):
+            return True
+    elif two_opt(d, s, v, u, legs):
+        return True
+    if s.pred[u] >= m and relocate(d, s, v, s.pred[u], legs):
+        return True  # v to the front of u's route
+    return False
+
+
+@kernel
+def _empty_routes(d, s, x):  # pragma: no cover
+    """x.empties[:count]: start sentinels of one empty route per vehicle class."""
+    m = d.cost.shape[0]
+    x.seen[:] = False
+    k = 0
+    for r in range(d.v_cap.shape[0]):
+        if s.rlen[r] == 0 and not x.seen[d.v_class[r]]:
+            x.seen[d.v_class[r]] = True
+            x.empties[k] = m + 2 * r
+            k += 1
+    return k
+
+
+@kernel
+def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
+    """First-improvement descent over the granular neighbourhood until no move improves.
+
+    ``nbr`` (M, k) lists each customer's nearest customers, ``order`` the customers in
+    the order to scan them; ``x`` is the scratch space. Returns the moves applied.
+    """
+    legs = x.legs
+    moves = 0
+    for _ in range(max_rounds):
+        before = moves
+        for u in order:
+            if s.route[u] < 0:
+                continue
+            for k in range(nbr.shape[1]):
+                v = nbr[u, k]
+                if v < 0:
+                    break
+                if s.route[v] < 0 or s.route[u] < 0:
+                    continue
+                if _try_pair(d, s, u, v, legs):
+                    moves += 1
+            if s.route[u] >= 0:
+                for q in range(_empty_routes(d, s, x)):
+                    if relocate(d, s, u, x.empties[q], legs):
+                        moves += 1
+                        break
+        refresh_prices(d, s)
+        if moves == before:
+            break
+    return moves
+
+
+# ------------------------------------------------------------------ ruin and recreate
+
+
+@kernel
+def _remove(d, s, x, legs, n):  # pragma: no cover
+    """Unserve customer x; its flow changes are applied and journalled in legs."""
+    r = s.route[x]
+    p = s.pred[x]
+    y = s.succ[x]
+    if d.flow_on:
+        k = n
+        n = push(legs, n, r, p, x, -1)
+        n = push(legs, n, r, x, y, -1)
+        n = push(legs, n, r, p, y, 1)
+        s.obj[1] += apply_legs(d, s, legs[k:], n - k)
+    s.succ[p] = y
+    s.pred[y] = p
+    s.route[x] = -1
+    s.succ[x] = -1
+    s.pred[x] = -1
+    s.obj[0] += d.priority[d.loc[x]]
+    return n
+
+
+@kernel
+def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
+    """Cheapest feasible node to insert customer x after (-1: none), and its delta.
+
+    Each position is skipped with probability ``blink`` (SISR's blinks); the gaps
+    between blinks are drawn geometrically, one random number per blink."""
+    m = d.cost.shape[0]
+    lx = d.loc[x]
+    w0 = d.demand[lx, 0]
+    w1 = d.demand[lx, 1]
+    w2 = d.demand[lx, 2]
+    best = -1
+    best_delta = np.inf
+    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
+    gap = _blink_gap(log_keep)
+    for r in range(d.v_cap.shape[0]):
+        if s.rlen[r] == 0 or not fits(d, s, r, w0, w1, w2):
+            continue
+        limited = d.v_maxdist[r] < np.inf
+        a = m + 2 * r
+        end = a + 1
+        while a != end:
+            b = s.succ[a]
+            gap -= 1
+            if gap < 0:
+                gap = _blink_gap(log_keep)
+                a = b
+                continue
+            delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
+            if delta - s.cp[a] < best_delta and (
+                not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
+            ):
+                if d.flow_on:
+                    delta += price(d, s, r, a, x) + price(d, s, r, x, b) - price(d, s, r, a, b)
+                if delta < best_delta:
+                    best_delta = delta
+                    best = a
+            a = b
+    for q in range(n_empty):
+        a = empties[q]
+        r = s.route[a]
+        if not fits(d, s, r, w0, w1, w2):
+            continue
+        b = a + 1
+        delta = c(d, a, x) + c(d, x, b)
+        if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)):
+            if d.flow_on:
+                delta += price(d, s, r, a, x) + price(d, s, r, x, b)
+            if delta < best_delta:
+                best_delta = delta
+                best = a
+    return best, best_delta
+
+
+@kernel
+def _blink_gap(log_keep):  # pragma: no cover
+    """Positions to take before the next blink: geometric with P(blink) = 1 - e^log_keep."""
+    if log_keep == 0.0:
+        return 1 << 62
+    return int(np.log(1.0 - np.random.random()) / log_keep)
+
+
+@kernel
+def _insert(d, s, x, a, legs, n):  # pragma: no cover
+    """Serve customer x just after node a; flow changes applied and journalled."""
+    r = s.route[a]
+    b = s.succ[a]
+    if d.flow_on:
+        k = n
+        n = push(legs, n, r, a, b, -1)
+        n = push(legs, n, r, a, x, 1)
+        n = push(legs, n, r, x, b, 1)
+        s.obj[1] += apply_legs(d, s, legs[k:], n - k)
+    s.succ[a] = x
+    s.pred[x] = a
+    s.succ[x] = b
+    s.pred[b] = x
+    s.route[x] = r
+    s.obj[0] -= d.priority[d.loc[x]]
+    refresh(d, s, r)
+    return n
+
+
+@kernel
+def _sort_for_recreate(d, pending, keys, np_, how):  # pragma: no cover
+    """SISR's orders: random, largest demand, farthest from / nearest to place 0;
+    higher priority always first. In place (a shell sort: no allocation)."""
+    for q in range(np_):
+        lx = d.loc[pending[q]]
+        if how == 0:
+            key = np.random.random()
+        elif how == 1:
+            key = -(d.demand[lx, 0] + d.demand[lx, 1])
+        elif how == 2:
+            key = -d.cost[0, lx]
+        else:
+            key = d.cost[0, lx]
+        keys[q] = key - 1e12 * d.priority[lx]
+    gap = np_ // 2
+    while gap > 0:
+        for i in range(gap, np_):
+            k = keys[i]
+            p = pending[i]
+            j = i
+            while j >= gap and keys[j - gap] > k:
+                keys[j] = keys[j - gap]
+                pending[j] = pending[j - gap]
+                j -= gap
+            keys[j] = k
+            pending[j] = p
+        gap //= 2
+
+
+@kernel
+def _dedupe(pending, removed, n, mark):  # pragma: no cover
+    """Drop from pending[removed:n] the entries already in pending[:removed]."""
+    for q in range(removed):
+        mark[pending[q]] = True
+    k = removed
+    for q in range(removed, n):
+        if not mark[pending[q]]:
+            pending[k] = pending[q]
+            k += 1
+    for q in range(removed):
+        mark[pending[q]] = False
+    return k
+
+
+@kernel
+def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
+                  avg_removed, max_string, blink, seed):  # pragma: no cover
+    """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
+
+    The temperature falls geometrically from ``t_start`` to ``t_end`` over the chain.
+    ``best`` (which must hold a solution no worse than ``s``) receives any better one;
+    ``s`` ends at the chain's current solution. ``adj`` (M, n) lists each customer's
+    customers by increasing cost, itself first; ``x`` is the scratch space. Returns
+    the number of improvements of ``best``.
+    """
+    np.random.seed(seed)
+    k = d.v_cap.shape[0]
+    legs = x.legs
+    ruined = x.ruined
+    pending = x.pending
+    best_unserved = best.obj[0]
+    best_cost = plan_cost(best)
+    improved = 0
+    for it in range(iters):
+        temp = t_start * (t_end / t_start) ** (it / max(1, iters - 1)) if t_start > 0 else 0.0
+        copy_sol(s, save, False)
+        cur_unserved = s.obj[0]
+        cur_cost = plan_cost(s)
+        n = 0
+        np_ = 0
+        # Ruin: strings from routes near a random served customer.
+        served = 0
+        nonempty = 0
+        for r in range(k):
+            served += s.rlen[r]
+            if s.rlen[r] > 0:
+                nonempty += 1
+        if served > 0:
+            ls_max = min(float(max_string), served / nonempty)
+            ks_max = 4.0 * avg_removed / (1.0 + ls_max) - 1.0
+            ks = int(np.random.random() * ks_max) + 1
+            seed_c = -1
+            while seed_c < 0:
+                cand = custs[np.random.randint(custs.shape[0])]
+                if s.route[cand] >= 0:
+                    seed_c = cand
+            ruined[:] = False
+            count = 0
+            for q in range(adj.shape[1]):
+                if count >= ks:
+                    break
+                z = adj[seed_c, q]
+                if z < 0:
+                    break
+                r = s.route[z]
+                if r < 0 or ruined[r]:
+                    continue
+                lmax = min(float(s.rlen[r]), ls_max)
+                length = int(np.random.random() * lmax) + 1
+                # A string of `length` customers holding z, at a random offset.
+                p = s.pos[z]
+                lo = max(1, p - length + 1)
+                hi = min(p, s.rlen[r] - length + 1)
+                first_pos = lo + np.random.randint(hi - lo + 1)
+                y = z
+                while s.pos[y] > first_pos:
+                    y = s.pred[y]
+                for _ in range(length):
+                    nxt = s.succ[y]
+                    n = _remove(d, s, y, legs, n)
+                    pending[np_] = y
+                    np_ += 1
+                    y = nxt
+                refresh(d, s, r)
+                ruined[r] = True
+                count += 1
+        # Recreate: every removed and every unserved customer, cheapest place first.
+        removed = np_
+        for q in range(custs.shape[0]):
+            z = custs[q]
+            if s.route[z] < 0:
+                pending[np_] = z
+                np_ += 1
+        # The removed customers are unserved now too: keep the first copy of each.
+        np_ = _dedupe(pending, removed, np_, x.mark)
+        r_ = np.random.random() * 11.0
+        how = 0 if r_ < 4 else (1 if r_ < 8 else (2 if r_ < 10 else 3))
+        _sort_for_recreate(d, pending, x.keys, np_, how)
+        for q in range(np_):
+            z = pending[q]
+            n_empty = _empty_routes(d, s, x)
+            a, _delta = _best_insertion(d, s, z, blink, n_empty, x.empties)
+            if a >= 0:
+                n = _insert(d, s, z, a, legs, n)
+        new_unserved = s.obj[0]
+        new_cost = plan_cost(s)
+        accept = False
+        if new_unserved < cur_unserved - EPS:
+            accept = True
+        elif new_unserved <= cur_unserved + EPS:
+            accept = new_cost < cur_cost - temp * np.log(1.0 - np.random.random())
+        if accept:
+            if better(new_unserved, new_cost, best_unserved, best_cost):
+                copy_sol(s, best, True)
+                best_unserved = new_unserved
+                best_cost = new_cost
+                improved += 1
+        else:
+            if d.flow_on:
+                revert_legs(d, s, legs, n)
+            copy_sol(save, s, False)
+        if d.flow_on and it % 32 == 31:
+            refresh_prices(d, s)
+    return improved
+
+
+# ------------------------------------------------------------------ construction (Eq. 2)
+
+
+@kernel
+def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
+    """One ant builds routes vehicle by vehicle (vehicles in random order).
+
+    Eq. 2 with alpha = 1: from the current place the ant picks the next customer with
+    probability proportional to tau * eta_b among the unvisited customers of the place's
+    candidate list that fit the vehicle's remaining capacity and distance; only when none
+    does it draw over all such customers; when there are none it closes the route.
+    ``s`` must be cleared; flows are counted by the caller (``recount``).
+    """
+    np.random.seed(seed)
+    m = d.cost.shape[0]
+    k = d.v_cap.shape[0]
+    vehicles = x.perm
+    for q in range(k):
+        vehicles[q] = q
+    for q in range(k - 1, 0, -1):  # Fisher-Yates
+        j = np.random.randint(q + 1)
+        t = vehicles[q]
+        vehicles[q] = vehicles[j]
+        vehicles[j] = t
+    ncust = custs.shape[0]
+    w = x.w
+    left = ncust
+    for r in vehicles:
+        if left == 0:
+            break
+        cur = m + 2 * r
+        end = cur + 1
+        load0 = 0.0
+        load1 = 0.0
+        load2 = 0.0
+        dist = 0.0
+        while left > 0:
+            lc = d.loc[cur]
+            nxt = -1
+            for phase in range(2):
+                total = 0.0
+                size = cand.shape[1] if phase == 0 else ncust
+                for q in range(size):
+                    j = cand[lc, q] if phase == 0 else custs[q]
+                    wt = 0.0
+                    if j >= 0 and s.route[j] < 0 and d.priority[j] > 0:
+                        if (load0 + d.demand[j, 0] <= d.v_cap[r, 0] + EPS
+                                and load1 + d.demand[j, 1] <= d.v_cap[r, 1] + EPS
+                                and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
+                                and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
+                                and d.cost[lc, j] < 1e17):
+                            wt = tau[lc, j] * eta_b[lc, j] + 1e-300
+                    w[q] = wt
+                    total += wt
+                if total > 0.0:
+                    u = np.random.random() * total
+                    for q in range(size):
+                        u -= w[q]
+                        if u <= 0.0 and w[q] > 0.0:
+                            nxt = cand[lc, q] if phase == 0 else custs[q]
+                            break
+                    if nxt < 0:
+                        for q in range(size - 1, -1, -1):
+                            if w[q] > 0.0:
+                                nxt = cand[lc, q] if phase == 0 else custs[q]
+                                break
+                    break
+            if nxt < 0:
+                break
+            s.succ[cur] = nxt
+            s.pred[nxt] = cur
+            s.route[nxt] = r
+            load0 += d.demand[nxt, 0]
+            load1 += d.demand[nxt, 1]
+            load2 += d.demand[nxt, 2]
+            dist += d.dist[lc, nxt]
+            cur = nxt
+            left -= 1
+        s.succ[cur] = end
+        s.pred[end] = cur
