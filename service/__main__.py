@@ -24,7 +24,7 @@ def _plan(args: argparse.Namespace) -> int:
     from service.config import get_settings
     from service.domain.errors import InvalidRequest
     from service.domain.schemas import PlanRequest
-    from service.planner import Planner
+    from service.planning.planner import Planner
     from service.store import ModelStore
 
     settings = get_settings()

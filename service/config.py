@@ -27,6 +27,7 @@ class Settings(BaseSettings):
     max_nodes: int = Field(50_000, gt=0)
     max_edges: int = Field(200_000, gt=0)
     max_cargo: int = Field(2_000, gt=0)
+    max_agvs: int = Field(500, gt=0)
 
     # Solver defaults and bounds.
     default_time_limit_ms: int = Field(2_000, gt=0)

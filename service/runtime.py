@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import threading
 import time
@@ -11,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 from service.config import Settings
 from service.domain.schemas import PlanRequest, PlanResponse
 from service.metrics import Metrics
-from service.planner import Planner
+from service.planning.planner import Planner
 from service.store import ModelStore
 
 log = logging.getLogger("service")
@@ -58,6 +59,10 @@ class Service:
         """Load the store now and warm the kernels in the background."""
         self.store.reload()
         self._publish_model()
+        # Everything alive now (modules, torch, the model) lives as long as the process:
+        # moving it out of the collector's reach keeps full collections, which a plan's
+        # report of thousands of small objects triggers, from pausing the plan for 100 ms+.
+        gc.freeze()
         if self.settings.warmup:
             threading.Thread(target=self._warmup, name="warmup", daemon=True).start()
         else:

@@ -43,12 +43,12 @@ class FleetParams:
     neighbours: int = 20  # granular local-search neighbourhood
     local_search: bool = True
     ls_ants: int = 1  # best ants of each iteration that get local search
-    chain: int = -1  # ruin-and-recreate steps per iteration; -1: 2 x customers
+    chain: int = 3000  # ruin-and-recreate steps per iteration (run in timed chunks)
     avg_removed: float = 10.0  # SISR c-bar: customers removed per step on average
     max_string: int = 10  # SISR L-max
     blink: float = 0.01  # SISR blink rate of recreate
-    t_start: float = 0.1  # annealing temperature at the start, x the mean leg cost
-    t_end: float = 0.002  # ... and at the end of the budget
+    t_start: float = 0.6  # annealing temperature at the start, x the mean leg cost
+    t_end: float = 0.01  # ... and at the end of the budget
     p_best: float = 0.05
     restart_after: int = 30
 
@@ -137,7 +137,6 @@ def solve_fleet(
     ants = [new_sol(data) for _ in range(params.n_ants)]
     cur, save = new_sol(data), new_sol(data)
     scratch = new_scratch(data)
-    chain = 2 * len(custs) if params.chain < 0 else params.chain
 
     tau = np.ones((m, m))
     tau_max = tau_min = 1.0
@@ -164,17 +163,8 @@ def solve_fleet(
             copy_sol(it_best, best, True)
             have_best = True
         before = _ordered(best)
-        if params.local_search and chain > 0:
-            legs_per_route = (len(custs) + max(1, int((best.rlen > 0).sum()))) or 1
-            mean_leg = max(plan_cost(best), 1e-12) / legs_per_route
-            t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
-            frac = progress(stop)
-            t_hi = t0 * (t1 / t0) ** frac if t0 > 0 else 0.0
-            t_lo = t0 * (t1 / t0) ** min(1.0, frac + 0.02) if t0 > 0 else 0.0
-            ruin_recreate(
-                data, cur, best, save, scratch, adj, custs, chain, t_hi, t_lo,
-                params.avg_removed, params.max_string, params.blink, int(rng.integers(2**31)),
-            )
+        if params.local_search and params.chain > 0:
+            _anneal(data, cur, best, save, scratch, adj, custs, params, stop, rng)
             local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
@@ -200,6 +190,34 @@ def solve_fleet(
         routes=routes, unserved=unserved, cost=float(plan_cost(best)), induced=float(best.obj[1]),
         iterations=iteration, runtime=time.perf_counter() - start, history=history,
     )
+
+
+# Wall time one chunk of the annealing chain may take: between chunks the stopping
+# criterion's progress is read, so a chain never runs far past the time limit.
+_CHUNK_SECONDS = 0.01
+
+
+def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, stop, rng) -> None:
+    """``params.chain`` ruin-and-recreate steps in timed chunks, cooling with progress."""
+    legs_per_route = len(custs) + max(1, int((best.rlen > 0).sum()))
+    mean_leg = max(float(plan_cost(best)), 1e-12) / legs_per_route
+    t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
+    temperature = lambda f: t0 * (t1 / t0) ** min(1.0, f) if t0 > 0 else 0.0  # noqa: E731
+    done, chunk, step_time = 0, 16, None
+    while done < params.chain:
+        frac = progress(stop)
+        if frac >= 1.0:
+            break
+        steps = min(chunk, params.chain - done)
+        t = time.perf_counter()
+        temp = temperature(frac)  # constant within a chunk: chunks are short
+        ruin_recreate(
+            data, cur, best, save, scratch, adj, custs, steps, temp, temp, params.avg_removed,
+            params.max_string, params.blink, int(rng.integers(2**31)),
+        )
+        step_time = (time.perf_counter() - t) / steps
+        chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(step_time, 1e-7))))
+        done += steps
 
 
 def _deposit(tau: np.ndarray, data: FleetData, s: Sol, amount: float) -> None:

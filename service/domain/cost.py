@@ -28,6 +28,13 @@ def pair_means(values: np.ndarray) -> np.ndarray:
     return 0.5 * (values[:, None] + values[None, :])
 
 
+def pair_handling(distance, size_ij, weight_ij, special_ij, alpha: float, beta: float, gamma: float):
+    """1 / H_ij of Eq. 7 from the leg's distance and its pair means of size, weight, special.
+
+    Computed as the reciprocal directly so a zero-length leg costs 0, not 1/inf."""
+    return (distance + alpha * size_ij + beta * weight_ij) / (gamma * special_ij)
+
+
 def handling(
     distance: np.ndarray,
     size: np.ndarray,
@@ -37,14 +44,16 @@ def handling(
     beta: float,
     gamma: float,
 ) -> np.ndarray:
-    """1 / H_ij of Eq. 7: (d_ij + alpha*size_ij + beta*wt_ij) / (gamma * sc_ij).
+    """1 / H_ij of Eq. 7 for every pair: (d_ij + alpha*size_ij + beta*wt_ij) / (gamma * sc_ij).
 
-    Computed as the reciprocal directly so a zero-length leg costs 0, not 1/inf.
     ``size``, ``weight``, ``special`` are per stop (n,); distance is (n, n).
     """
-    return (distance + alpha * pair_means(size) + beta * pair_means(weight)) / (
-        gamma * pair_means(special)
-    )
+    return pair_handling(distance, pair_means(size), pair_means(weight), pair_means(special), alpha, beta, gamma)
+
+
+def met_traffic(own_traffic: np.ndarray, others: np.ndarray, kappa: float) -> np.ndarray:
+    """Traffic one traversal meets: tc_e + kappa * (traversals of e by the other routes)."""
+    return own_traffic + kappa * others
 
 
 def expert_heuristic(cost: np.ndarray) -> np.ndarray:

@@ -1,4 +1,8 @@
-"""The warehouse graph: validated arrays, one CSR matrix, shortest paths via csgraph."""
+"""The warehouse graph: validated arrays, one CSR matrix, shortest paths via csgraph.
+
+Figures live per request edge (``edge_*``, index into ``warehouse.edges``); arcs are the
+directed ways to drive them (``arc_*``), so flows and reported edges name request edges.
+"""
 
 from __future__ import annotations
 
@@ -31,6 +35,16 @@ class WarehouseGraph:
     arc_length: np.ndarray  # (A,) float64
     arc_time: np.ndarray  # (A,) float64
     arc_congestion: np.ndarray  # (A,) float64
+    edge_length: np.ndarray  # (E,) float64 per request edge
+    edge_time: np.ndarray  # (E,) free-flow time t_e
+    edge_traffic: np.ndarray  # (E,) tc_e
+    edge_capacity: np.ndarray  # (E,) cap_e
+    delta: float  # Eq. 10's congestion adjustment
+
+    def congestion(self, edges, traffic):
+        """Eq. 10 on request edges ``edges`` for the traffic each meets (a flow-aware graph:
+        the traffic may include the other routes' traversals)."""
+        return cm.edge_congestion(self.edge_time[edges], traffic, self.edge_capacity[edges], self.delta)
 
     @property
     def n_nodes(self) -> int:
@@ -111,6 +125,11 @@ def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
         arc_length=length[a_edge],
         arc_time=time[a_edge],
         arc_congestion=congestion[a_edge],
+        edge_length=length,
+        edge_time=time,
+        edge_traffic=traffic,
+        edge_capacity=capacity,
+        delta=costs.delta,
     )
 
 
@@ -177,6 +196,27 @@ def _accumulate(weight, pred, indptr, indices, arc_length, arc_congestion):  # p
                 dist[s, w] = dist[s, p] + arc_length[a]
                 con[s, w] = con[s, p] + arc_congestion[a]
     return dist, con
+
+
+def tree_edges(graph: WarehouseGraph, paths: StopPaths) -> np.ndarray:
+    """(S, N) int32: the request edge into each node on each source's path tree, -1 at the
+    source and where no path arrives."""
+    return _tree_edges(
+        paths.predecessors.astype(np.int64), graph.weight.indptr.astype(np.int64),
+        graph.weight.indices.astype(np.int64), graph.arc_edge.astype(np.int64),
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _tree_edges(pred, indptr, indices, arc_edge):  # pragma: no cover
+    S, N = pred.shape
+    out = np.full((S, N), -1, np.int32)
+    for s in range(S):
+        for v in range(N):
+            p = pred[s, v]
+            if p >= 0:
+                out[s, v] = arc_edge[_arc(indptr, indices, p, v)]
+    return out
 
 
 def node_path(paths: StopPaths, row: int, target: int) -> list[int]:

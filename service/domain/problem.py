@@ -1,11 +1,12 @@
 """One conversion step: a validated request -> problem data with fixed dtypes.
 
-Stops are indexed 0..n-1 with the depot at 0 and cargo in request order after it.
+*Places* are indexed 0..P-1: the depot at 0, the cargo in request order after it
+(together the *stops*, 0..n-1), then the AGV starts and ends that are not the depot.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,35 +22,72 @@ DEPOT = "depot"
 class Problem:
     """Everything the solver and the report need, as arrays.
 
-    ``cargo_tensor`` is Eq. 6 per stop: x, y, z, size, weight, special (depot row:
-    its position, size 0, weight 0, special 1). The (n, n) matrices are per leg i -> j.
+    ``cargo_tensor`` is Eq. 6 per stop: x, y, z, size, weight, special (depot row: its
+    position, size 0, weight 0, special 1). The (P, P) matrices are per leg i -> j over
+    places; an AGV terminal counts as the depot does in Eq. 7.
     """
 
     stop_ids: list[NodeId]  # "depot", then cargo ids
     cargo_tensor: np.ndarray  # (n, 6) float64
-    distance: np.ndarray  # (n, n)
-    congestion: np.ndarray  # (n, n)
-    handling: np.ndarray  # (n, n) 1/H of Eq. 7
-    cost: np.ndarray  # (n, n) Eq. 9 leg cost
+    distance: np.ndarray  # (P, P)
+    congestion: np.ndarray  # (P, P)
+    handling: np.ndarray  # (P, P) 1/H of Eq. 7
+    cost: np.ndarray  # (P, P) Eq. 9 leg cost
     graph: WarehouseGraph | None = None
-    stop_nodes: np.ndarray | None = None  # (n,) graph node per stop
-    paths: StopPaths | None = None
+    stop_nodes: np.ndarray | None = None  # (P,) graph node per place
+    paths: StopPaths | None = None  # one row per place
+    agv_start: np.ndarray | None = None  # (K,) place of each AGV's start (fleet requests)
+    agv_end: np.ndarray | None = None  # (K,) place of each AGV's end
 
     @property
     def n(self) -> int:
+        """Stops: the depot and the cargo."""
         return len(self.stop_ids)
 
+    @property
+    def n_places(self) -> int:
+        return self.distance.shape[0]
+
     def leg_nodes(self, i: int, j: int) -> list[int] | None:
-        """Graph nodes along leg i -> j, or None without a graph."""
+        """Graph nodes along the leg between places i -> j, or None without a graph."""
         if self.paths is None or self.stop_nodes is None:
             return None
         return node_path(self.paths, i, int(self.stop_nodes[j]))
+
+    def stops(self) -> Problem:
+        """The problem over the stops only (the depot and the cargo), as the network reads it."""
+        if self.n_places == self.n:
+            return self
+        n = self.n
+        return replace(
+            self, distance=self.distance[:n, :n], congestion=self.congestion[:n, :n],
+            handling=self.handling[:n, :n], cost=self.cost[:n, :n],
+            stop_nodes=self.stop_nodes[:n] if self.stop_nodes is not None else None,
+            paths=None, agv_start=None, agv_end=None,
+        )
 
 
 def _metric(request: PlanRequest) -> str:
     if request.metric is not None:
         return request.metric
-    return "graph" if request.warehouse is not None else "euclidean"
+    if request.warehouse is not None:
+        return "graph"
+    return "matrix" if request.matrix is not None else "euclidean"
+
+
+class _Places:
+    """Collects places beyond the stops (AGV terminals), one per distinct location."""
+
+    def __init__(self, n: int, depot_key: object):
+        self.keys: dict[object, int] = {depot_key: 0}
+        self.extra: list[object] = []
+        self.n = n
+
+    def add(self, key: object, value: object) -> int:
+        if key not in self.keys:
+            self.keys[key] = self.n + len(self.extra)
+            self.extra.append(value)
+        return self.keys[key]
 
 
 def build_problem(request: PlanRequest) -> Problem:
@@ -61,18 +99,8 @@ def build_problem(request: PlanRequest) -> Problem:
         Naming the field: unknown nodes, duplicate cargo ids, unreachable stops, ...
     """
     metric = _metric(request)
-    seen: dict[NodeId, int] = {DEPOT: -1}
-    for k, c in enumerate(request.cargo):
-        if c.id in seen:
-            what = "is reserved for the depot" if c.id == DEPOT else "appears more than once"
-            raise InvalidRequest("duplicate_cargo", f"cargo id {c.id!r} {what}", f"cargo[{k}].id")
-        seen[c.id] = k
-
-    graph = None
-    if request.warehouse is not None:
-        graph = build_graph(request.warehouse, request.cost_model)
-    elif metric == "graph":
-        raise InvalidRequest("missing_warehouse", "metric 'graph' needs a warehouse", "warehouse")
+    _check_ids(request)
+    graph = _graph(request, metric)
 
     def node_of(nid: NodeId, field: str) -> int:
         assert graph is not None
@@ -80,10 +108,19 @@ def build_problem(request: PlanRequest) -> Problem:
             raise InvalidRequest("unknown_node", f"unknown node {nid!r}", field)
         return graph.index[nid]
 
-    # Positions and graph nodes of the stops.
+    n = len(request.cargo) + 1
+    xyz = np.zeros((n, 3))
     stop_nodes: list[int] = []
-    xyz = np.empty((len(request.cargo) + 1, 3))
-    if isinstance(request.depot, Point):
+    # The depot.
+    if metric == "matrix":
+        if request.depot is not None:
+            raise InvalidRequest(
+                "unexpected_field", "with metric 'matrix' row 0 of the matrix is the depot: leave "
+                "'depot' out", "depot",
+            )
+    elif request.depot is None:
+        raise InvalidRequest("missing_depot", "the request needs a 'depot'", "depot")
+    elif isinstance(request.depot, Point):
         if metric == "graph":
             raise InvalidRequest("depot_not_node", "with metric 'graph' the depot must be a node id", "depot")
         xyz[0] = (request.depot.x, request.depot.y, request.depot.z)
@@ -92,39 +129,69 @@ def build_problem(request: PlanRequest) -> Problem:
             raise InvalidRequest("missing_warehouse", "a depot node id needs a warehouse", "depot")
         stop_nodes.append(node_of(request.depot, "depot"))
         xyz[0] = graph.xyz[stop_nodes[0]]
+    # The cargo.
     for k, c in enumerate(request.cargo):
+        field = f"cargo[{k}]"
         if c.node is not None:
             if graph is None:
-                raise InvalidRequest("missing_warehouse", "cargo on a node needs a warehouse", f"cargo[{k}].node")
-            stop_nodes.append(node_of(c.node, f"cargo[{k}].node"))
+                raise InvalidRequest("missing_warehouse", "cargo on a node needs a warehouse", f"{field}.node")
+            stop_nodes.append(node_of(c.node, f"{field}.node"))
             xyz[k + 1] = graph.xyz[stop_nodes[-1]]
         elif metric == "graph":
-            raise InvalidRequest("missing_node", "with metric 'graph' each cargo needs a node", f"cargo[{k}].node")
-        else:
+            if c.x is None:
+                raise InvalidRequest("validation_error", "cargo needs either 'node' or coordinates "
+                                     "'x', 'y' (and optional 'z')", field)
+            raise InvalidRequest("missing_node", "with metric 'graph' each cargo needs a node", f"{field}.node")
+        elif c.x is not None:
             xyz[k + 1] = (c.x, c.y, c.z or 0.0)
+        elif metric != "matrix":
+            raise InvalidRequest(
+                "validation_error", "cargo needs either 'node' or coordinates 'x', 'y' (and optional 'z')", field
+            )
 
     size = np.array([cm.DEPOT_SIZE] + [c.size for c in request.cargo])
     weight = np.array([cm.DEPOT_WEIGHT] + [c.weight for c in request.cargo])
     special = np.array([cm.DEPOT_SPECIAL] + [c.special for c in request.cargo])
     tensor = np.column_stack([xyz, size, weight, special])
 
+    # AGV terminals: the depot's place, or one place per other location.
+    depot_key = stop_nodes[0] if stop_nodes else tuple(xyz[0])
+    places = _Places(n, depot_key)
+    agv_start = agv_end = None
+    if request.agvs is not None:
+        agv_start = np.empty(len(request.agvs), np.int64)
+        agv_end = np.empty(len(request.agvs), np.int64)
+        for k, agv in enumerate(request.agvs):
+            start = _terminal(agv.start, places, metric, graph, node_of, f"agvs[{k}].start")
+            end = start if agv.end is None else _terminal(agv.end, places, metric, graph, node_of, f"agvs[{k}].end")
+            agv_start[k], agv_end[k] = start, end
+
     paths = None
+    place_nodes = None
     if metric == "graph":
         assert graph is not None
-        nodes = np.asarray(stop_nodes, dtype=np.int64)
-        paths = shortest_paths(graph, nodes)
-        distance = paths.distance[:, nodes]
-        congestion = paths.congestion[:, nodes]
-        _check_reachable(distance, request)
-    elif metric == "manhattan":
-        distance = cm.manhattan_length(xyz[:, None, :], xyz[None, :, :])
-        congestion = np.zeros_like(distance)
+        place_nodes = np.asarray(stop_nodes + places.extra, dtype=np.int64)
+        paths = shortest_paths(graph, place_nodes)
+        distance = paths.distance[:, place_nodes]
+        congestion = paths.congestion[:, place_nodes]
+        if request.agvs is None:
+            _check_reachable(distance, request)
+    elif metric == "matrix":
+        distance, congestion = _given_matrix(request, n)
     else:
-        distance = np.sqrt(((xyz[:, None, :] - xyz[None, :, :]) ** 2).sum(-1))
+        pts = np.vstack([xyz] + [np.asarray(p, float)[None] for p in places.extra])
+        diff = pts[:, None, :] - pts[None, :, :]
+        distance = cm.manhattan_length(pts[:, None, :], pts[None, :, :]) if metric == "manhattan" else (
+            np.sqrt((diff**2).sum(-1)))
         congestion = np.zeros_like(distance)
 
+    extra = len(places.extra)
     c = request.cost_model
-    hand = cm.handling(distance, size, weight, special, c.alpha, c.beta, c.gamma)
+    pad = lambda v, fill: np.concatenate([v, np.full(extra, fill)])  # noqa: E731
+    hand = cm.handling(
+        distance, pad(size, cm.DEPOT_SIZE), pad(weight, cm.DEPOT_WEIGHT), pad(special, cm.DEPOT_SPECIAL),
+        c.alpha, c.beta, c.gamma,
+    )
     return Problem(
         stop_ids=[DEPOT] + [cg.id for cg in request.cargo],
         cargo_tensor=tensor,
@@ -133,14 +200,89 @@ def build_problem(request: PlanRequest) -> Problem:
         handling=hand,
         cost=cm.leg_cost(hand, congestion),
         graph=graph,
-        stop_nodes=np.asarray(stop_nodes, dtype=np.int64) if paths is not None else None,
+        stop_nodes=place_nodes,
         paths=paths,
+        agv_start=agv_start,
+        agv_end=agv_end,
     )
+
+
+def _check_ids(request: PlanRequest) -> None:
+    seen: set[NodeId] = {DEPOT}
+    for k, c in enumerate(request.cargo):
+        if c.id in seen:
+            what = "is reserved for the depot" if c.id == DEPOT else "appears more than once"
+            raise InvalidRequest("duplicate_cargo", f"cargo id {c.id!r} {what}", f"cargo[{k}].id")
+        seen.add(c.id)
+    agv_ids: set[NodeId] = set()
+    for k, agv in enumerate(request.agvs or []):
+        if agv.id in agv_ids:
+            raise InvalidRequest("duplicate_agv", f"AGV id {agv.id!r} appears more than once", f"agvs[{k}].id")
+        agv_ids.add(agv.id)
+
+
+def _graph(request: PlanRequest, metric: str) -> WarehouseGraph | None:
+    if metric == "matrix":
+        if request.matrix is None:
+            raise InvalidRequest("missing_matrix", "metric 'matrix' needs a 'matrix'", "matrix")
+        if request.warehouse is not None:
+            raise InvalidRequest("unexpected_field", "metric 'matrix' plans without a warehouse", "warehouse")
+    elif request.matrix is not None:
+        raise InvalidRequest("unexpected_field", f"a 'matrix' is only read with metric 'matrix', not {metric!r}",
+                             "matrix")
+    if request.warehouse is not None:
+        return build_graph(request.warehouse, request.cost_model)
+    if metric == "graph":
+        raise InvalidRequest("missing_warehouse", "metric 'graph' needs a warehouse", "warehouse")
+    return None
+
+
+def _terminal(where, places: _Places, metric: str, graph, node_of, field: str) -> int:
+    """The place of an AGV's start or end (None: the depot)."""
+    if where is None:
+        return 0
+    if metric == "matrix":
+        raise InvalidRequest(
+            "unexpected_field", "with metric 'matrix' AGVs start and end at the depot (row 0)", field
+        )
+    if isinstance(where, Point):
+        if metric == "graph":
+            raise InvalidRequest("terminal_not_node", "with metric 'graph' this must be a node id", field)
+        p = (where.x, where.y, where.z)
+        return places.add(p, p)
+    if graph is None:
+        raise InvalidRequest("missing_warehouse", "a node id needs a warehouse", field)
+    node = node_of(where, field)
+    return places.add(node, node)
+
+
+def _given_matrix(request: PlanRequest, n: int) -> tuple[np.ndarray, np.ndarray]:
+    m = request.matrix
+    assert m is not None
+    out = []
+    for name, rows in (("distance", m.distance), ("congestion", m.congestion)):
+        if rows is None:
+            out.append(np.zeros((n, n)))
+            continue
+        for i, row in enumerate(rows):
+            if len(row) != n:
+                raise InvalidRequest(
+                    "bad_matrix", f"row {i} has {len(row)} entries; the matrix is over the depot and "
+                    f"{n - 1} cargo, so every row needs {n}", f"matrix.{name}[{i}]",
+                )
+        if len(rows) != n:
+            raise InvalidRequest("bad_matrix", f"{len(rows)} rows; the depot and {n - 1} cargo need {n}",
+                                 f"matrix.{name}")
+        a = np.array(rows, dtype=np.float64)
+        np.fill_diagonal(a, 0.0)
+        out.append(a)
+    return out[0], out[1]
 
 
 def _check_reachable(distance: np.ndarray, request: PlanRequest) -> None:
     # Out from the depot and back to it suffices: every other leg can go via the depot.
-    out, back = ~np.isfinite(distance[0, 1:]), ~np.isfinite(distance[1:, 0])
+    n = len(request.cargo) + 1
+    out, back = ~np.isfinite(distance[0, 1:n]), ~np.isfinite(distance[1:n, 0])
     for bad, how in ((out, "cannot be reached from"), (back, "cannot return to")):
         if bad.any():
             k = int(np.flatnonzero(bad)[0])

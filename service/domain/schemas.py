@@ -50,21 +50,52 @@ class Point(_Strict):
 
 class Cargo(_Strict):
     id: NodeId
-    node: NodeId | None = Field(None, description="Graph node holding the cargo (graph metric)")
+    node: NodeId | None = Field(
+        None, description="Graph node holding the cargo (graph metric); or give x, y (and z)"
+    )
     x: Finite | None = None
     y: Finite | None = None
     z: Finite | None = None
     size: NonNegative = 0.0
     weight: NonNegative = 0.0
     special: Positive = Field(1.0, description="Special-handling factor sc (Eq. 7); > 0")
+    priority: Positive = Field(
+        1.0, description="When the fleet cannot carry everything, the plan serves the most total "
+        "priority first: lower priority stays behind first"
+    )
 
     @model_validator(mode="after")
-    def _has_position(self) -> Cargo:
-        if self.node is None and (self.x is None or self.y is None):
-            raise ValueError("cargo needs either 'node' or coordinates 'x', 'y' (and optional 'z')")
+    def _one_position(self) -> Cargo:
         if self.node is not None and any(v is not None for v in (self.x, self.y, self.z)):
             raise ValueError("give either 'node' or coordinates, not both")
+        if (self.x is None) != (self.y is None):
+            raise ValueError("coordinates need both 'x' and 'y'")
         return self
+
+
+class Capacity(_Strict):
+    """What one AGV carries at most; a missing dimension is unlimited."""
+
+    weight: NonNegative | None = Field(None, description="Sum of its cargo's weight")
+    size: NonNegative | None = Field(None, description="Sum of its cargo's size")
+    items: int | None = Field(None, ge=0, description="Number of cargo")
+
+
+class Agv(_Strict):
+    id: NodeId
+    start: NodeId | Point | None = Field(
+        None, description="Node id (a point without a graph) where the AGV starts; default the depot"
+    )
+    end: NodeId | Point | None = Field(None, description="Where it ends; default its start")
+    capacity: Capacity = Field(default_factory=Capacity)
+    max_distance: Positive | None = Field(None, description="Longest route it may drive (sum of leg distances)")
+
+
+class MatrixInput(_Strict):
+    """Leg figures given directly, over the depot then the cargo in request order."""
+
+    distance: list[list[NonNegative]] = Field(description="d_ij; the diagonal is ignored")
+    congestion: list[list[NonNegative]] | None = Field(None, description="con_ij, default 0")
 
 
 class CostModel(_Strict):
@@ -76,6 +107,10 @@ class CostModel(_Strict):
     delta: NonNegative = Field(0.5, description="Congestion adjustment of Eq. 10")
     default_capacity: Positive = Field(20.0, description="Edge capacity where none is given")
     speed: Positive = Field(1.0, description="Free-flow speed: t_e = length / speed")
+    agv_traffic: NonNegative = Field(
+        1.0, description="kappa: traffic one traversal of an edge by another planned route adds "
+        "(DESIGN.md, congestion between routes); 0 plans each route on the request's traffic alone"
+    )
 
 
 class SolverOptions(_Strict):
@@ -90,9 +125,17 @@ class SolverOptions(_Strict):
 
 class PlanRequest(_Strict):
     warehouse: Warehouse | None = None
-    depot: NodeId | Point
-    metric: Literal["graph", "manhattan", "euclidean"] | None = None
+    depot: NodeId | Point | None = Field(None, description="Node id, or a point without a graph; "
+                                         "optional with the matrix metric")
+    metric: Literal["graph", "manhattan", "euclidean", "matrix"] | None = Field(
+        None, description="Default: graph with a warehouse, matrix with a matrix, else euclidean"
+    )
+    matrix: MatrixInput | None = None
     cargo: list[Cargo] = Field(min_length=1)
+    agvs: list[Agv] | None = Field(
+        None, min_length=1, description="The fleet; without it one AGV with no capacity limit plans "
+        "from the depot (route agv 0)"
+    )
     cost_model: CostModel = Field(default_factory=CostModel)
     solver: SolverOptions = Field(default_factory=SolverOptions)
 
@@ -108,7 +151,9 @@ class LegEdge(BaseModel):
     edge: int = Field(description="Index into warehouse.edges")
     length: float
     free_flow_time: float
-    congestion: float
+    traffic: float = Field(description="Traffic met: the edge's own plus agv_traffic x the other "
+                           "routes' traversals of it")
+    congestion: float = Field(description="free_flow_time * delta * traffic / capacity (Eq. 10)")
 
 
 class Leg(BaseModel):
@@ -119,24 +164,49 @@ class Leg(BaseModel):
     distance: float
     handling: float
     congestion: float
+    induced_congestion: float = Field(description="The part of congestion the other routes cause")
     cost: float
 
     model_config = ConfigDict(populate_by_name=True)
 
 
+class Load(BaseModel):
+    weight: float
+    size: float
+    items: int
+
+
 class Route(BaseModel):
-    agv: int
+    agv: NodeId = Field(description="The AGV's id (0 for a request without agvs)")
     stops: list[NodeId]
     legs: list[Leg]
+    load: Load
     distance: float
     congestion: float
+    induced_congestion: float
     cost: float
+
+
+class Unassigned(BaseModel):
+    id: NodeId
+    reason: Literal["exceeds_capacity", "unreachable", "fleet_capacity", "max_distance"] = Field(
+        description="exceeds_capacity: heavier or larger than every AGV carries; unreachable: no AGV "
+        "that can carry it can reach it and get back; max_distance: every such AGV would drive too "
+        "far; fleet_capacity: the fleet is full (lower priority stays behind first)"
+    )
+    message: str
 
 
 class Totals(BaseModel):
     distance: float
     congestion: float
+    induced_congestion: float
     cost: float
+    max_utilisation: float | None = Field(
+        description="Largest (traffic + agv_traffic x traversals) / capacity over the edges the plan "
+        "drives; null without a graph"
+    )
+    agvs_used: int
 
 
 class ModelRef(BaseModel):
@@ -162,6 +232,7 @@ class SolverReport(BaseModel):
 class PlanResponse(BaseModel):
     plan_id: str
     model: ModelRef | None
-    routes: list[Route]
+    routes: list[Route] = Field(description="One per AGV that moves")
+    unassigned: list[Unassigned] = Field(default_factory=list)
     totals: Totals
     solver: SolverReport

@@ -63,7 +63,7 @@ def test_warehouse_100_cargo_4_levels(client):
     assert r.status_code == 200, r.text
     body = r.json()
     check_plan(req, body)
-    assert body["solver"]["elapsed_ms"] <= 1.1 * 1500
+    assert body["solver"]["elapsed_ms"] <= 1.1 * 1500, body["solver"]
     assert body["totals"]["congestion"] > 0
 
 

@@ -1,4 +1,8 @@
-"""One plan: request -> matrices -> heuristic -> colony -> response."""
+"""One plan: request -> problem -> heuristic -> colony -> report -> response.
+
+A request without ``agvs`` is one AGV with no capacity limit, planned by the single-tour
+colony; a fleet request goes to the fleet colony, whose routes congest each other.
+"""
 
 from __future__ import annotations
 
@@ -10,25 +14,21 @@ from typing import Literal, Protocol
 import numpy as np
 
 from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, Result, solve
+from service.aco.fleet import FleetParams, solve_fleet
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
 from service.domain.problem import DEPOT, Problem, build_problem
-from service.domain.schemas import (
-    Leg,
-    LegEdge,
-    ModelRef,
-    PlanRequest,
-    PlanResponse,
-    Route,
-    SolverReport,
-    Totals,
-)
+from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
+from service.planning import fleet
+from service.planning.report import PlannedRoute, report
 
 log = logging.getLogger("service.planner")
 
 # Share of the time limit the colony may use; the rest pays for the report.
 _SOLVE_SHARE = 0.97
+# Fleets also re-route their legs after the search.
+_FLEET_SOLVE_SHARE = 0.9
 
 
 class NeuralHeuristic(Protocol):
@@ -38,7 +38,7 @@ class NeuralHeuristic(Protocol):
     beta: float  # exponent of the heuristic in Eq. 2
 
     def heuristic(self, problem: Problem) -> np.ndarray:
-        """(n, n) heuristic for the colony; legs off the candidate graph near zero."""
+        """(n, n) heuristic over the stops; legs off the candidate graph near zero."""
         ...
 
 
@@ -80,34 +80,79 @@ class Planner:
             model = self.models.get(opts.model_version)
 
         problem = build_problem(request)
-        eta = model.heuristic(problem) if model is not None else cm.expert_heuristic(problem.cost)
-        params = self._params(request, problem.n, model.beta if model is not None else None)
+        eta = cm.expert_heuristic(problem.cost)
+        if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
+            eta[: problem.n, : problem.n] = model.heuristic(problem.stops())
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
-        criteria = [MaxRuntime(budget * _SOLVE_SHARE, start=start)]
-        if opts.iterations is not None:
-            criteria.append(MaxIterations(opts.iterations))
-        result = solve(problem.cost, eta, params, MultipleCriteria(criteria), seed=seed)
 
-        route = _route(problem, result.tour)
+        def stop(share: float) -> MultipleCriteria:
+            criteria = [MaxRuntime(budget * share, start=start)]
+            if opts.iterations is not None:
+                criteria.append(MaxIterations(opts.iterations))
+            return MultipleCriteria(criteria)
+
+        beta = model.beta if model is not None else None
+        if request.agvs is None:
+            params = self._params(request, problem.n, beta)
+            result = solve(problem.cost, eta, params, stop(_SOLVE_SHARE), seed=seed)
+            routes = [PlannedRoute(agv=0, places=[*result.tour.tolist(), 0])]
+            unassigned: list[Unassigned] = []
+            iterations, ants, stopped = result.iterations, params.n_ants, _stopped_by(result, opts.iterations)
+        else:
+            routes, unassigned, iterations, ants, stopped = self._plan_fleet(
+                problem, request, eta, beta, stop(_FLEET_SOLVE_SHARE), seed
+            )
+
+        planned, totals = report(problem, request, routes, unassigned)
         elapsed = (time.perf_counter() - start) * 1000.0
         response = PlanResponse(
             plan_id=uuid.uuid4().hex,
             model=model.ref if model is not None else None,
-            routes=[route],
-            totals=Totals(distance=route.distance, congestion=route.congestion, cost=route.cost),
+            routes=planned,
+            unassigned=unassigned,
+            totals=totals,
             solver=SolverReport(
                 heuristic=opts.heuristic,
-                iterations=result.iterations,
+                iterations=iterations,
                 elapsed_ms=round(elapsed, 3),
-                ants=params.n_ants,
+                ants=ants,
                 seed=seed,
-                local_search=params.local_search,
+                local_search=opts.local_search,
                 time_limit_ms=limit_ms,
-                stopped_by=_stopped_by(result, opts.iterations),
+                stopped_by=stopped,
             ),
         )
-        log.info("planned %d stops in %.1f ms, cost %.4f", problem.n - 1, elapsed, result.cost)
+        log.info("planned %d stops on %d routes in %.1f ms, cost %.4f",
+                 problem.n - 1, totals.agvs_used, elapsed, totals.cost)
         return response
+
+    def _plan_fleet(self, problem, request, eta, beta, stop, seed):
+        agvs = request.agvs
+        data, unassigned = fleet.fleet_data(problem, request)
+        o = request.solver
+        params = FleetParams(
+            n_ants=o.ants or FleetParams.n_ants,
+            local_search=o.local_search,
+            candidates=self.settings.candidates,
+            beta=beta if beta is not None else FleetParams.beta,
+        )
+        result = solve_fleet(data, eta, params, stop, seed=seed)
+        routes = [
+            PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
+            for k, (a, stops) in enumerate(zip(agvs, result.routes))
+        ]
+        limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
+        routes = fleet.reroute(problem, request, routes, limits)
+        ids = problem.stop_ids
+        unassigned += [
+            Unassigned(id=ids[p], reason="fleet_capacity",
+                       message=f"cargo {ids[p]!r}: the fleet is full (capacity or distance) without it")
+            for p in result.unserved
+        ]
+        order = {c.id: k for k, c in enumerate(request.cargo)}
+        unassigned.sort(key=lambda u: order[u.id])
+        stopped = "iterations" if o.iterations is not None and result.iterations >= o.iterations else "time_limit"
+        return routes, unassigned, result.iterations, params.n_ants, stopped
 
     def _check_limits(self, request: PlanRequest) -> None:
         s, o = self.settings, request.solver
@@ -115,6 +160,7 @@ class Planner:
             ("cargo", len(request.cargo), s.max_cargo),
             ("warehouse.nodes", len(request.warehouse.nodes) if request.warehouse else 0, s.max_nodes),
             ("warehouse.edges", len(request.warehouse.edges) if request.warehouse else 0, s.max_edges),
+            ("agvs", len(request.agvs) if request.agvs else 0, s.max_agvs),
         ]
         for field, count, limit in too_large:
             if count > limit:
@@ -143,43 +189,6 @@ def _stopped_by(result: Result, iterations: int | None) -> Literal["time_limit",
     if result.exact:
         return "exact"
     return "iterations" if iterations is not None and result.iterations >= iterations else "time_limit"
-
-
-def _route(problem: Problem, tour: np.ndarray) -> Route:
-    """Expand a tour into legs with node paths and per-edge figures."""
-    ids = problem.stop_ids
-    legs = []
-    for i, j in zip(tour.tolist(), np.roll(tour, -1).tolist()):
-        nodes = problem.leg_nodes(i, j)
-        path = edges = None
-        if nodes is not None and problem.graph is not None:
-            g = problem.graph
-            path = [g.ids[v] for v in nodes]
-            edges = []
-            for u, v in zip(nodes[:-1], nodes[1:]):
-                a = g.arc(u, v)
-                edges.append(
-                    LegEdge(
-                        source=g.ids[u], target=g.ids[v], edge=int(g.arc_edge[a]),
-                        length=float(g.arc_length[a]), free_flow_time=float(g.arc_time[a]),
-                        congestion=float(g.arc_congestion[a]),
-                    )
-                )
-        legs.append(
-            Leg(
-                from_=ids[i], to=ids[j], path=path, edges=edges,
-                distance=float(problem.distance[i, j]), handling=float(problem.handling[i, j]),
-                congestion=float(problem.congestion[i, j]), cost=float(problem.cost[i, j]),
-            )
-        )
-    return Route(
-        agv=0,
-        stops=[ids[k] for k in tour.tolist() if k != 0],
-        legs=legs,
-        distance=float(sum(leg.distance for leg in legs)),
-        congestion=float(sum(leg.congestion for leg in legs)),
-        cost=float(sum(leg.cost for leg in legs)),
-    )
 
 
 __all__ = ["DEPOT", "Planner"]

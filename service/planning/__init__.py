@@ -1,0 +1,1 @@
+"""Planning: request -> problem -> heuristic -> solve -> report (DESIGN.md, Layout)."""

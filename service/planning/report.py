@@ -1,0 +1,156 @@
+"""Routes -> response: legs, node paths, per-edge figures and totals.
+
+Every figure is computed here from the problem's arrays and the plan's own paths by the
+cost model of DESIGN.md, the congestion between routes included, never copied from the
+solver: what the solver optimised and what the client reads can be checked against each
+other (tests/recompute.py does so independently from the request).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.domain import cost as cm
+from service.domain.problem import DEPOT, Problem
+from service.domain.schemas import (
+    Leg,
+    LegEdge,
+    Load,
+    NodeId,
+    PlanRequest,
+    Route,
+    Totals,
+    Unassigned,
+)
+
+
+@dataclass(frozen=True)
+class PlannedRoute:
+    """One AGV's route as places: its start, the cargo in visiting order, its end.
+
+    ``paths`` gives each leg's graph nodes where the plan chose them (re-routing around
+    the other routes' flow); None means every leg follows its shortest path.
+    """
+
+    agv: NodeId
+    places: list[int]
+    paths: list[list[int]] | None = None
+
+    @property
+    def stops(self) -> list[int]:
+        return self.places[1:-1]
+
+
+def leg_paths(problem: Problem, route: PlannedRoute) -> list[list[int]] | None:
+    """Graph nodes of each leg of the route (None without a graph)."""
+    if problem.graph is None:
+        return None
+    if route.paths is not None:
+        return route.paths
+    return [problem.leg_nodes(i, j) for i, j in zip(route.places[:-1], route.places[1:])]
+
+
+def _leg_edges(problem: Problem, nodes: list[int]) -> list[int]:
+    g = problem.graph
+    assert g is not None
+    return [int(g.arc(u, v)) for u, v in zip(nodes[:-1], nodes[1:])]
+
+
+def report(
+    problem: Problem, request: PlanRequest, routes: list[PlannedRoute], unassigned: list[Unassigned]
+) -> tuple[list[Route], Totals]:
+    """The response's routes (those that move) and totals."""
+    moving = [r for r in routes if r.stops]
+    g = problem.graph
+    kappa = request.cost_model.agv_traffic
+    arcs: list[list[np.ndarray]] = []  # per route, per leg: arc indices
+    own: list[np.ndarray] = []  # per route: traversals per request edge
+    for r in moving:
+        paths = leg_paths(problem, r)
+        legs = [np.asarray(_leg_edges(problem, p), dtype=np.int64) for p in paths] if paths is not None else []
+        arcs.append(legs)
+        if g is not None:
+            used = g.arc_edge[np.concatenate(legs)] if legs else np.zeros(0, np.int64)
+            own.append(np.bincount(used, minlength=len(g.edge_length)))
+    total = np.sum(own, axis=0) if own else None
+
+    out: list[Route] = []
+    for q, r in enumerate(moving):
+        paths = leg_paths(problem, r)
+        legs = [
+            _leg(problem, request, r, k, i, j, paths[k] if paths else None,
+                 arcs[q][k] if paths else None, own[q] if own else None, total, kappa)
+            for k, (i, j) in enumerate(zip(r.places[:-1], r.places[1:]))
+        ]
+        cargo = [request.cargo[p - 1] for p in r.stops]
+        out.append(Route(
+            agv=r.agv,
+            stops=[problem.stop_ids[p] for p in r.stops],
+            legs=legs,
+            load=Load(weight=sum(c.weight for c in cargo), size=sum(c.size for c in cargo), items=len(cargo)),
+            distance=float(sum(leg.distance for leg in legs)),
+            congestion=float(sum(leg.congestion for leg in legs)),
+            induced_congestion=float(sum(leg.induced_congestion for leg in legs)),
+            cost=float(sum(leg.cost for leg in legs)),
+        ))
+    utilisation = None
+    if g is not None and total is not None and total.any():
+        used = np.flatnonzero(total)
+        load = cm.met_traffic(g.edge_traffic[used], total[used], kappa) / g.edge_capacity[used]
+        utilisation = float(load.max())
+    totals = Totals(
+        distance=float(sum(r.distance for r in out)),
+        congestion=float(sum(r.congestion for r in out)),
+        induced_congestion=float(sum(r.induced_congestion for r in out)),
+        cost=float(sum(r.cost for r in out)),
+        max_utilisation=utilisation,
+        agvs_used=len(out),
+    )
+    return out, totals
+
+
+def _name(problem: Problem, route: PlannedRoute, place: int, end: bool) -> NodeId:
+    """Leg ends: cargo ids, 'depot', or the AGV's own 'start' / 'end' elsewhere."""
+    if place == 0:
+        return DEPOT
+    if place < problem.n:
+        return problem.stop_ids[place]
+    return "end" if end else "start"
+
+
+def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
+    """(size, weight, special) of a place; terminals count as the depot does (Eq. 7)."""
+    if 0 < place < problem.n:
+        t = problem.cargo_tensor[place]
+        return float(t[3]), float(t[4]), float(t[5])
+    return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL
+
+
+def _leg(problem, request, route, k, i, j, nodes, leg_arcs, own, total, kappa) -> Leg:
+    last = k == len(route.places) - 2
+    ends = dict(from_=_name(problem, route, i, False), to=_name(problem, route, j, last))
+    if nodes is None:
+        return Leg(**ends, path=None, edges=None, distance=float(problem.distance[i, j]),
+                   handling=float(problem.handling[i, j]), congestion=float(problem.congestion[i, j]),
+                   induced_congestion=0.0, cost=float(problem.cost[i, j]))
+    g = problem.graph
+    e = g.arc_edge[leg_arcs]
+    others = total[e] - own[e]  # an AGV does not congest itself
+    traffic = cm.met_traffic(g.edge_traffic[e], others, kappa)
+    con = g.congestion(e, traffic)
+    extra = g.congestion(e, kappa * others)
+    length = g.edge_length[e]
+    edges = [
+        LegEdge(source=g.ids[u], target=g.ids[v], edge=int(e[q]), length=float(length[q]),
+                free_flow_time=float(g.edge_time[e[q]]), traffic=float(traffic[q]),
+                congestion=float(con[q]))
+        for q, (u, v) in enumerate(zip(nodes[:-1], nodes[1:]))
+    ]
+    distance, congestion, induced = float(length.sum()), float(con.sum()), float(extra.sum())
+    (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
+    c = request.cost_model
+    hand = float(cm.pair_handling(distance, (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2, c.alpha, c.beta, c.gamma))
+    return Leg(**ends, path=[g.ids[v] for v in nodes], edges=edges, distance=distance, handling=hand,
+               congestion=congestion, induced_congestion=induced, cost=hand + congestion)
