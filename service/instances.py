@@ -20,6 +20,7 @@ def warehouse_request(
     one_way: bool = False,
     hot_aisles: int = 3,
     solver: dict | None = None,
+    lift_capacity: float | tuple[float, float] = 5.0,
 ) -> dict:
     """A PlanRequest body for a generated multi-level warehouse.
 
@@ -27,6 +28,7 @@ def warehouse_request(
     ``l`` at z = 4l. Aisles run along y; cross-aisles at both ends and in the middle
     run along x; ``lifts`` columns join every level. With ``one_way`` the aisles
     alternate direction. ``hot_aisles`` aisles get heavy traffic, the rest light.
+    ``lift_capacity`` is each lift's capacity, or a (low, high) range drawn per lift.
     """
     rng = np.random.default_rng(seed)
     if n_cargo > levels * aisles * slots - 1:
@@ -54,8 +56,12 @@ def warehouse_request(
                               "traffic": round(float(rng.uniform(0, 6)), 3)})
     lift_at = rng.choice(aisles, size=min(lifts, aisles), replace=False)
     for a in lift_at.tolist():
+        if isinstance(lift_capacity, tuple):
+            cap = round(float(rng.uniform(*lift_capacity)), 3)
+        else:
+            cap = float(lift_capacity)
         for l in range(levels - 1):
-            edges.append({"source": nid(l, a, 0), "target": nid(l + 1, a, 0), "capacity": 5.0,
+            edges.append({"source": nid(l, a, 0), "target": nid(l + 1, a, 0), "capacity": cap,
                           "traffic": round(float(rng.uniform(0, 3)), 3)})
     depot = nid(0, 0, 0)
     spots = rng.choice(np.arange(1, len(nodes)), size=n_cargo, replace=False)
@@ -72,6 +78,36 @@ def warehouse_request(
     body = {"warehouse": {"nodes": nodes, "edges": edges}, "depot": depot, "cargo": cargo}
     if solver:
         body["solver"] = solver
+    return body
+
+
+def fleet_request(
+    n_cargo: int,
+    n_agvs: int,
+    seed: int,
+    levels: int = 3,
+    aisles: int = 16,
+    slots: int = 30,
+    one_way: bool = False,
+    slack: float = 1.15,
+    solver: dict | None = None,
+) -> dict:
+    """A fleet PlanRequest body: a warehouse with narrow lifts (capacity 2-3) and AGVs
+    whose weight and item capacities, summed, exceed the wave's by ``slack``.
+
+    Every AGV starts and ends at the depot on level 0, so routes to the upper levels share
+    the lifts: the case where routes congest each other.
+    """
+    body = warehouse_request(
+        n_cargo, seed, levels=levels, aisles=aisles, slots=slots, lifts=3, one_way=one_way,
+        solver=solver, lift_capacity=(2.0, 3.0),
+    )
+    weight = sum(c["weight"] for c in body["cargo"])
+    body["agvs"] = [
+        {"id": f"agv-{k}", "capacity": {"weight": round(slack * weight / n_agvs, 1),
+                                        "items": int(np.ceil(slack * n_cargo / n_agvs))}}
+        for k in range(n_agvs)
+    ]
     return body
 
 
