@@ -51,6 +51,9 @@ class FleetParams:
     t_end: float = 0.01  # ... and at the end of the budget
     p_best: float = 0.05
     restart_after: int = 30
+    # With flows on, the first share of the budget optimises the static leg costs alone
+    # (4x more steps per second), then the search goes on with the flows.
+    static_share: float = 0.3
 
     def __post_init__(self) -> None:
         if self.n_ants < 1:
@@ -134,9 +137,13 @@ def solve_fleet(
     np.fill_diagonal(adj_score, -1.0)  # each customer first in its own list
     adj = custs[np.argsort(adj_score[:, custs], axis=1, kind="stable")].astype(np.int32)
 
-    ants = [new_sol(data) for _ in range(params.n_ants)]
-    cur, save = new_sol(data), new_sol(data)
-    scratch = new_scratch(data)
+    full = data
+    if data.flow_on and params.static_share > 0:
+        data = full._replace(flow_on=False)
+    ants = [new_sol(full) for _ in range(params.n_ants)]
+    cur, save = new_sol(full), new_sol(full)
+    best = new_sol(full)
+    scratch = new_scratch(full)
 
     tau = np.ones((m, m))
     tau_max = tau_min = 1.0
@@ -146,6 +153,10 @@ def solve_fleet(
     stale = iteration = 0
     while True:
         iteration += 1
+        if data is not full and progress(stop) >= params.static_share:
+            data = full  # from now on the flows count: price the plans kept so far with them
+            for sol in (best, cur):
+                recount(data, sol)
         # Eq. 2: ants build plans on tau * eta^beta; the best descend.
         for ant in ants:
             clear(data, ant)
@@ -184,7 +195,9 @@ def solve_fleet(
         _deposit(tau, data, dep, params.q / max(float(plan_cost(dep)), 1e-12))
         np.clip(tau, tau_min, tau_max, out=tau)
 
-    routes = get_routes(data, best)
+    if data is not full:
+        recount(full, best)
+    routes = get_routes(full, best)
     unserved = [int(x) for x in custs if best.route[x] < 0]
     return FleetResult(
         routes=routes, unserved=unserved, cost=float(plan_cost(best)), induced=float(best.obj[1]),

@@ -39,6 +39,7 @@ from service.aco.routes import (
     push_chain,
     refresh,
     refresh_prices,
+    refresh_sums,
     revert_legs,
 )
 
@@ -492,6 +493,7 @@ def _remove(d, s, x, legs, n):  # pragma: no cover
         s.obj[1] += apply_legs(d, s, legs[k:], n - k)
     s.succ[p] = y
     s.pred[y] = p
+    s.cp[p] = -1.0  # a new arc: priced at the next refresh
     s.route[x] = -1
     s.succ[x] = -1
     s.pred[x] = -1
@@ -531,8 +533,8 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             if delta - s.cp[a] < best_delta and (
                 not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
             ):
-                if d.flow_on:
-                    delta += price(d, s, r, a, x) + price(d, s, r, x, b) - price(d, s, r, a, b)
+                if d.flow_on:  # the removed arc at its cached price: a choice, not a figure
+                    delta += price(d, s, r, a, x) + price(d, s, r, x, b) - s.cp[a]
                 if delta < best_delta:
                     best_delta = delta
                     best = a
@@ -577,8 +579,10 @@ def _insert(d, s, x, a, legs, n):  # pragma: no cover
     s.succ[x] = b
     s.pred[b] = x
     s.route[x] = r
+    s.cp[a] = -1.0  # new arcs: priced by the refresh
+    s.cp[x] = -1.0
     s.obj[0] -= d.priority[d.loc[x]]
-    refresh(d, s, r)
+    refresh_sums(d, s, r)
     return n
 
 
@@ -696,7 +700,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                     pending[np_] = y
                     np_ += 1
                     y = nxt
-                refresh(d, s, r)
+                refresh_sums(d, s, r)
                 ruined[r] = True
                 count += 1
         # Recreate: every removed and every unserved customer, cheapest place first.

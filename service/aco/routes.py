@@ -324,6 +324,19 @@ def push_chain(s, legs, n, r, a, b, sign, reverse):  # pragma: no cover
 @kernel
 def refresh(d, s, r):  # pragma: no cover
     """Recompute route r's prefix sums, totals and arc prices from its links."""
+    _refresh(d, s, r, True)
+
+
+@kernel
+def refresh_sums(d, s, r):  # pragma: no cover
+    """Like :func:`refresh`, keeping the arcs' cached prices where they are known; an
+    arc without one (cp < 0: just made) gets its price. For the ruin-and-recreate chain,
+    whose cached prices serve only as a pruning hint; :func:`refresh_prices` renews all."""
+    _refresh(d, s, r, False)
+
+
+@inline
+def _refresh(d, s, r, prices):  # pragma: no cover
     m = d.cost.shape[0]
     x = m + 2 * r
     end = x + 1
@@ -350,7 +363,10 @@ def refresh(d, s, r):  # pragma: no cover
         s.cdr[y] = s.cdr[x] + d.dist[ly, lx]
         s.cc[y] = s.cc[x] + d.cost[lx, ly]
         s.ccr[y] = s.ccr[x] + d.cost[ly, lx]
-        s.cp[x] = price(d, s, r, x, y) if d.flow_on else 0.0
+        if not d.flow_on:
+            s.cp[x] = 0.0
+        elif prices or s.cp[x] < 0.0:
+            s.cp[x] = price(d, s, r, x, y)
         s.ccp[y] = s.ccp[x] + s.cp[x]
         x = y
     s.cp[end] = 0.0
