@@ -1,20 +1,29 @@
 """An independent check of a plan: every figure recomputed from the request alone.
 
-Shares no code with the planner: lengths, congestion, shortest paths (networkx) and
-handling are derived here from DESIGN.md's cost model.
+Shares no code with the planner: lengths, congestion, shortest paths (networkx), the
+flows of a fleet plan and the traffic each traversal meets, and handling are derived
+here from DESIGN.md's cost model and the plan's own paths.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import networkx as nx
 import pytest
 
+DEFAULTS = {"alpha": 0.5, "beta": 0.05, "gamma": 1.0, "delta": 0.5, "default_capacity": 20.0, "speed": 1.0,
+            "agv_traffic": 1.0}
+approx = lambda x: pytest.approx(x, rel=1e-9, abs=1e-9)  # noqa: E731
+
+
+def _cost_model(req: dict) -> dict:
+    return {**DEFAULTS, **req.get("cost_model", {})}
+
 
 def _edge_figures(req: dict) -> list[dict]:
-    cm = {"alpha": 0.5, "beta": 0.05, "gamma": 1.0, "delta": 0.5, "default_capacity": 20.0, "speed": 1.0}
-    cm.update(req.get("cost_model", {}))
+    cm = _cost_model(req)
     nodes = {n["id"]: n for n in req["warehouse"]["nodes"]}
     out = []
     for e in req["warehouse"]["edges"]:
@@ -23,22 +32,51 @@ def _edge_figures(req: dict) -> list[dict]:
         if length is None:
             length = abs(a["x"] - b["x"]) + abs(a["y"] - b["y"]) + abs(a.get("z", 0) - b.get("z", 0))
         t = e.get("free_flow_time", length / cm["speed"])
-        con = t * cm["delta"] * e.get("traffic", 0.0) / e.get("capacity", cm["default_capacity"])
-        out.append({**e, "length": length, "time": t, "con": con})
+        cap = e.get("capacity", cm["default_capacity"])
+        tc = e.get("traffic", 0.0)
+        out.append({**e, "length": length, "time": t, "cap": cap, "tc": tc, "con": t * cm["delta"] * tc / cap})
     return out
+
+
+def _metric(req: dict) -> str:
+    if req.get("metric"):
+        return req["metric"]
+    return "graph" if "warehouse" in req else ("matrix" if "matrix" in req else "euclidean")
 
 
 def check_plan(req: dict, resp: dict) -> None:
     """Assert that the response is a valid plan whose figures follow from ``req``."""
-    cm = {"alpha": 0.5, "beta": 0.05, "gamma": 1.0, "delta": 0.5}
-    cm.update(req.get("cost_model", {}))
+    cm = _cost_model(req)
     cargo = {c["id"]: c for c in req["cargo"]}
-    (route,) = resp["routes"]
-    assert sorted(map(str, route["stops"])) == sorted(map(str, cargo)), "every cargo exactly once"
-    seq = ["depot", *route["stops"], "depot"]
-    assert [(leg["from"], leg["to"]) for leg in route["legs"]] == list(zip(seq[:-1], seq[1:]))
+    index = {c["id"]: k for k, c in enumerate(req["cargo"], start=1)}
+    agvs = {a["id"]: a for a in req.get("agvs") or []}
+    fleet = "agvs" in req and req["agvs"] is not None
+    metric = _metric(req)
+    graph = metric == "graph"
 
-    graph = "warehouse" in req and req.get("metric", "graph") == "graph"
+    # Every cargo exactly once: on a route or unassigned.
+    served = [s for r in resp["routes"] for s in r["stops"]]
+    left = [u["id"] for u in resp.get("unassigned", [])]
+    assert sorted(map(str, served + left)) == sorted(map(str, cargo)), "every cargo exactly once"
+    if not fleet:
+        assert len(resp["routes"]) == 1 and resp["routes"][0]["agv"] == 0 and not left
+    assert len({r["agv"] for r in resp["routes"]}) == len(resp["routes"]), "one route per AGV"
+
+    def terminal(route: dict, which: str):
+        if not fleet:
+            return req.get("depot")
+        agv = agvs[route["agv"]]
+        start = agv.get("start", req.get("depot"))
+        if which == "start" or agv.get("end") is None:
+            return start if start is not None else req.get("depot")
+        return agv["end"]
+
+    def where(route: dict, name, which: str):
+        """The location (node id, point or matrix row) of a leg end."""
+        if name in ("depot", "start", "end") and name not in cargo:
+            return terminal(route, which)
+        return cargo[name].get("node", cargo[name])
+
     if graph:
         edges = _edge_figures(req)
         g = nx.DiGraph()
@@ -47,41 +85,88 @@ def check_plan(req: dict, resp: dict) -> None:
                 w = e["length"] + e["con"]
                 if not g.has_edge(u, v) or g[u][v]["weight"] > w:
                     g.add_edge(u, v, weight=w)
-    attrs = lambda s: (0.0, 0.0, 1.0) if s == "depot" else (  # noqa: E731
-        cargo[s].get("size", 0.0), cargo[s].get("weight", 0.0), cargo[s].get("special", 1.0))
-    where = lambda s: req["depot"] if s == "depot" else cargo[s].get("node", cargo[s])  # noqa: E731
+        # Flows: traversals of each request edge by each route, from the reported paths.
+        flow = {r["agv"]: Counter(le["edge"] for leg in r["legs"] for le in leg["edges"]) for r in resp["routes"]}
+        total = sum(flow.values(), Counter())
 
-    for leg in route["legs"]:
-        if graph:
-            path, legs_edges = leg["path"], leg["edges"]
-            assert path[0] == where(leg["from"]) and path[-1] == where(leg["to"])
-            assert len(legs_edges) == len(path) - 1
-            d = con = 0.0
-            for (u, v), le in zip(zip(path[:-1], path[1:]), legs_edges):
-                e = edges[le["edge"]]
-                ok = (e["source"], e["target"]) == (u, v) or (
-                    not e.get("directed") and (e["target"], e["source"]) == (u, v))
-                assert ok, f"leg uses edge {le['edge']} that does not join {u}->{v}"
-                assert le["length"] == pytest.approx(e["length"]) and le["congestion"] == pytest.approx(e["con"])
-                d += e["length"]
-                con += e["con"]
-            best = nx.shortest_path_length(g, where(leg["from"]), where(leg["to"]), weight="weight")
-            assert d + con == pytest.approx(best, rel=1e-9, abs=1e-9), "leg is a cheapest path"
-        else:
-            a, b = where(leg["from"]), where(leg["to"])
-            diff = [a.get(k, 0.0) - b.get(k, 0.0) for k in ("x", "y", "z")]
-            if req.get("metric") == "manhattan":
-                d = sum(map(abs, diff))
+    def attrs(name):
+        if name in cargo:
+            c = cargo[name]
+            return c.get("size", 0.0), c.get("weight", 0.0), c.get("special", 1.0)
+        return 0.0, 0.0, 1.0
+
+    for route in resp["routes"]:
+        stops = route["stops"]
+        assert stops, "only AGVs that move are listed"
+        names = [(leg["from"], leg["to"]) for leg in route["legs"]]
+        seq = [names[0][0], *stops, names[-1][1]]
+        assert names == list(zip(seq[:-1], seq[1:]))
+        start, end = terminal(route, "start"), terminal(route, "end")
+        assert seq[0] == ("depot" if start == req.get("depot") else "start")
+        assert seq[-1] == ("depot" if end == req.get("depot") else "end")
+        for leg in route["legs"]:
+            a, b = where(route, leg["from"], "start"), where(route, leg["to"], "end")
+            if graph:
+                path, legs_edges = leg["path"], leg["edges"]
+                assert path[0] == a and path[-1] == b
+                assert len(legs_edges) == len(path) - 1
+                d = con = induced = 0.0
+                for (u, v), le in zip(zip(path[:-1], path[1:]), legs_edges):
+                    e = edges[le["edge"]]
+                    ok = (e["source"], e["target"]) == (u, v) or (
+                        not e.get("directed") and (e["target"], e["source"]) == (u, v))
+                    assert ok, f"leg uses edge {le['edge']} that does not join {u}->{v}"
+                    others = total[le["edge"]] - flow[route["agv"]][le["edge"]]
+                    traffic = e["tc"] + cm["agv_traffic"] * others
+                    assert le["length"] == approx(e["length"]) and le["traffic"] == approx(traffic)
+                    assert le["congestion"] == approx(e["time"] * cm["delta"] * traffic / e["cap"])
+                    d += e["length"]
+                    con += le["congestion"]
+                    induced += e["time"] * cm["delta"] * cm["agv_traffic"] * others / e["cap"]
+                if not fleet:
+                    best = nx.shortest_path_length(g, a, b, weight="weight")
+                    assert d + con == approx(best), "leg is a cheapest path"
+                elif a != b:
+                    assert nx.has_path(g, a, b)
+            elif metric == "matrix":
+                i = 0 if leg["from"] not in cargo else index[leg["from"]]
+                j = 0 if leg["to"] not in cargo else index[leg["to"]]
+                d = req["matrix"]["distance"][i][j] if i != j else 0.0
+                given = req["matrix"].get("congestion")
+                con = given[i][j] if given and i != j else 0.0
+                induced = 0.0
             else:
-                d = math.sqrt(sum(x * x for x in diff))
-            con = 0.0
-        (s1, w1, c1), (s2, w2, c2) = attrs(leg["from"]), attrs(leg["to"])
-        handling = (d + cm["alpha"] * (s1 + s2) / 2 + cm["beta"] * (w1 + w2) / 2) / (cm["gamma"] * (c1 + c2) / 2)
-        assert leg["distance"] == pytest.approx(d, rel=1e-9, abs=1e-9)
-        assert leg["congestion"] == pytest.approx(con, rel=1e-9, abs=1e-9)
-        assert leg["handling"] == pytest.approx(handling, rel=1e-9, abs=1e-9)
-        assert leg["cost"] == pytest.approx(handling + con, rel=1e-9, abs=1e-9)
+                diff = [a.get(k, 0.0) - b.get(k, 0.0) for k in ("x", "y", "z")]
+                d = sum(map(abs, diff)) if metric == "manhattan" else math.sqrt(sum(x * x for x in diff))
+                con = induced = 0.0
+            (s1, w1, c1), (s2, w2, c2) = attrs(leg["from"]), attrs(leg["to"])
+            handling = (d + cm["alpha"] * (s1 + s2) / 2 + cm["beta"] * (w1 + w2) / 2) / (cm["gamma"] * (c1 + c2) / 2)
+            assert leg["distance"] == approx(d)
+            assert leg["congestion"] == approx(con)
+            assert leg["induced_congestion"] == approx(induced)
+            assert leg["handling"] == approx(handling)
+            assert leg["cost"] == approx(handling + con)
+        for key in ("distance", "congestion", "induced_congestion", "cost"):
+            assert route[key] == approx(sum(leg[key] for leg in route["legs"]))
+        load = [cargo[s] for s in stops]
+        assert route["load"]["items"] == len(stops)
+        assert route["load"]["weight"] == approx(sum(c.get("weight", 0.0) for c in load))
+        assert route["load"]["size"] == approx(sum(c.get("size", 0.0) for c in load))
+        if fleet:
+            cap = agvs[route["agv"]].get("capacity", {})
+            for dim in ("weight", "size", "items"):
+                if cap.get(dim) is not None:
+                    assert route["load"][dim] <= cap[dim] + 1e-9, f"{route['agv']} over its {dim} capacity"
+            limit = agvs[route["agv"]].get("max_distance")
+            if limit is not None:
+                assert route["distance"] <= limit + 1e-9
 
-    for key in ("distance", "congestion", "cost"):
-        assert route[key] == pytest.approx(sum(leg[key] for leg in route["legs"]), rel=1e-9, abs=1e-9)
-        assert resp["totals"][key] == pytest.approx(route[key], rel=1e-9, abs=1e-9)
+    totals = resp["totals"]
+    for key in ("distance", "congestion", "induced_congestion", "cost"):
+        assert totals[key] == approx(sum(r[key] for r in resp["routes"]))
+    assert totals["agvs_used"] == len(resp["routes"])
+    if graph and total:
+        util = max((edges[e]["tc"] + cm["agv_traffic"] * f) / edges[e]["cap"] for e, f in total.items())
+        assert totals["max_utilisation"] == approx(util)
+    elif not graph:
+        assert totals["max_utilisation"] is None

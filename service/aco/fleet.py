@@ -11,6 +11,7 @@ Knows nothing of warehouses or HTTP: it takes a :class:`FleetData` and a heurist
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,6 +104,7 @@ def solve_fleet(
     params: FleetParams,
     stop: StoppingCriterion,
     seed: int = 0,
+    schedule: Callable[[], float] | None = None,
 ) -> FleetResult:
     """Plan the customers of ``data`` over its vehicles.
 
@@ -115,10 +117,15 @@ def solve_fleet(
     params
         Colony settings.
     stop
-        Asked after every iteration; ``progress()`` on it sets the annealing schedule.
+        Asked after every iteration.
     seed
         Seeds every random draw: the same seed and work budget give the same plan.
+    schedule
+        Progress in [0, 1] that sets the annealing temperature and the switch from static
+        costs to flows; default ``stop``'s own progress. Give an iteration count's progress
+        to make a seeded plan independent of the machine's speed.
     """
+    schedule = schedule or (lambda: progress(stop))
     start = time.perf_counter()
     m = data.cost.shape[0]
     if eta.shape != (m, m):
@@ -153,7 +160,7 @@ def solve_fleet(
     stale = iteration = 0
     while True:
         iteration += 1
-        if data is not full and progress(stop) >= params.static_share:
+        if data is not full and schedule() >= params.static_share:
             data = full  # from now on the flows count: price the plans kept so far with them
             for sol in (best, cur):
                 recount(data, sol)
@@ -175,7 +182,7 @@ def solve_fleet(
             have_best = True
         before = _ordered(best)
         if params.local_search and params.chain > 0:
-            _anneal(data, cur, best, save, scratch, adj, custs, params, stop, rng)
+            _anneal(data, cur, best, save, scratch, adj, custs, params, schedule, stop, rng)
             local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
@@ -210,24 +217,26 @@ def solve_fleet(
 _CHUNK_SECONDS = 0.01
 
 
-def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, stop, rng) -> None:
-    """``params.chain`` ruin-and-recreate steps in timed chunks, cooling with progress."""
+def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, schedule, stop, rng) -> None:
+    """``params.chain`` ruin-and-recreate steps in timed chunks, cooling with progress.
+
+    The chunks share one random stream and the temperature follows ``schedule``, so
+    where the chunks fall changes nothing when the schedule counts iterations."""
     legs_per_route = len(custs) + max(1, int((best.rlen > 0).sum()))
     mean_leg = max(float(plan_cost(best)), 1e-12) / legs_per_route
     t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
     temperature = lambda f: t0 * (t1 / t0) ** min(1.0, f) if t0 > 0 else 0.0  # noqa: E731
-    done, chunk, step_time = 0, 16, None
-    while done < params.chain:
-        frac = progress(stop)
-        if frac >= 1.0:
-            break
+    done, chunk, seed = 0, 16, int(rng.integers(2**31))
+    while done < params.chain and progress(stop) < 1.0:
+        frac = schedule()
         steps = min(chunk, params.chain - done)
         t = time.perf_counter()
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
             data, cur, best, save, scratch, adj, custs, steps, temp, temp, params.avg_removed,
-            params.max_string, params.blink, int(rng.integers(2**31)),
+            params.max_string, params.blink, seed,
         )
+        seed = -1  # later chunks continue the stream
         step_time = (time.perf_counter() - t) / steps
         chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(step_time, 1e-7))))
         done += steps

@@ -640,9 +640,11 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     ``best`` (which must hold a solution no worse than ``s``) receives any better one;
     ``s`` ends at the chain's current solution. ``adj`` (M, n) lists each customer's
     customers by increasing cost, itself first; ``x`` is the scratch space. Returns
-    the number of improvements of ``best``.
+    the number of improvements of ``best``. A ``seed`` < 0 continues the random stream
+    of the previous call (on the same thread), so chunking a chain changes nothing.
     """
-    np.random.seed(seed)
+    if seed >= 0:
+        np.random.seed(seed)
     k = d.v_cap.shape[0]
     legs = x.legs
     ruined = x.ruined

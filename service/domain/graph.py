@@ -219,6 +219,84 @@ def _tree_edges(pred, indptr, indices, arc_edge):  # pragma: no cover
     return out
 
 
+def cheapest_path(graph: WarehouseGraph, arc_weight: np.ndarray, source: int, target: int,
+                  limit: float = np.inf) -> list[int] | None:
+    """Nodes of a cheapest path source -> target under per-arc weights (>= 0), or None
+    when none costs less than ``limit``. Stops as soon as the target is settled."""
+    nodes = _dijkstra_to(graph.weight.indptr.astype(np.int64), graph.weight.indices.astype(np.int64),
+                         np.ascontiguousarray(arc_weight, np.float64), source, target, limit)
+    return None if nodes.size == 0 else nodes.tolist()
+
+
+@nb.njit(cache=True, nogil=True)
+def _dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
+    n = indptr.shape[0] - 1
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.bool_)
+    heap_d = np.empty(indices.shape[0] + 1)
+    heap_v = np.empty(indices.shape[0] + 1, np.int64)
+    size = 1
+    heap_d[0] = 0.0
+    heap_v[0] = source
+    dist[source] = 0.0
+    while size > 0:
+        d = heap_d[0]
+        u = heap_v[0]
+        size -= 1  # pop: move the last entry to the root and sift it down
+        heap_d[0] = heap_d[size]
+        heap_v[0] = heap_v[size]
+        i = 0
+        while True:
+            c = 2 * i + 1
+            if c >= size:
+                break
+            if c + 1 < size and heap_d[c + 1] < heap_d[c]:
+                c += 1
+            if heap_d[c] >= heap_d[i]:
+                break
+            heap_d[i], heap_d[c] = heap_d[c], heap_d[i]
+            heap_v[i], heap_v[c] = heap_v[c], heap_v[i]
+            i = c
+        if done[u] or d > dist[u]:
+            continue
+        if d >= limit:
+            break
+        done[u] = True
+        if u == target:
+            break
+        for a in range(indptr[u], indptr[u + 1]):
+            v = indices[a]
+            nd = d + w[a]
+            if nd < dist[v]:
+                dist[v] = nd
+                pred[v] = u
+                j = size  # push and sift up
+                size += 1
+                heap_d[j] = nd
+                heap_v[j] = v
+                while j > 0:
+                    p = (j - 1) // 2
+                    if heap_d[p] <= heap_d[j]:
+                        break
+                    heap_d[p], heap_d[j] = heap_d[j], heap_d[p]
+                    heap_v[p], heap_v[j] = heap_v[j], heap_v[p]
+                    j = p
+    if not done[target] or dist[target] >= limit:
+        return np.zeros(0, np.int64)
+    k = 1
+    v = target
+    while v != source:
+        v = pred[v]
+        k += 1
+    out = np.empty(k, np.int64)
+    v = target
+    for q in range(k - 1, -1, -1):
+        out[q] = v
+        v = pred[v] if q > 0 else v
+    return out
+
+
 def node_path(paths: StopPaths, row: int, target: int) -> list[int]:
     """Graph nodes from source stop ``row`` to node ``target``, both ends included."""
     pred = paths.predecessors[row]

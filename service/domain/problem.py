@@ -208,10 +208,12 @@ def build_problem(request: PlanRequest) -> Problem:
 
 
 def _check_ids(request: PlanRequest) -> None:
-    seen: set[NodeId] = {DEPOT}
+    # Legs name the depot, and in fleet plans an AGV's own start and end, by these words.
+    reserved = {DEPOT, "start", "end"} if request.agvs is not None else {DEPOT}
+    seen: set[NodeId] = set(reserved)
     for k, c in enumerate(request.cargo):
         if c.id in seen:
-            what = "is reserved for the depot" if c.id == DEPOT else "appears more than once"
+            what = "is reserved: legs name their ends by it" if c.id in reserved else "appears more than once"
             raise InvalidRequest("duplicate_cargo", f"cargo id {c.id!r} {what}", f"cargo[{k}].id")
         seen.add(c.id)
     agv_ids: set[NodeId] = set()

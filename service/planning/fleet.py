@@ -9,14 +9,13 @@ another path through the graph given the other routes' flow.
 
 from __future__ import annotations
 
-from collections import Counter
+import time
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
-from service.domain.graph import tree_edges
+from service.domain.graph import cheapest_path, tree_edges
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
 from service.planning.report import PlannedRoute, leg_paths
@@ -80,16 +79,13 @@ def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[
     return data, unassigned
 
 
-def plan_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute]) -> float:
-    """The plan's cost (Eq. 9 with the congestion between routes), from its paths."""
-    from service.planning.report import report
-
-    _, totals = report(problem, request, routes, [])
-    return totals.cost
-
-
 def reroute(
-    problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float], rounds: int = 3
+    problem: Problem,
+    request: PlanRequest,
+    routes: list[PlannedRoute],
+    max_distance: list[float],
+    deadline: float = np.inf,
+    rounds: int = 3,
 ) -> list[PlannedRoute]:
     """Give each leg its cheapest path through the graph given the other routes' flow.
 
@@ -97,50 +93,52 @@ def reroute(
     over its edges of l_e / (gamma * sc_ij) + con_e + 2 * w_e * O_e: its own handling and
     congestion, and the congestion it adds to the others. That is a shortest path, so a
     leg never gets worse (nor makes its route longer than ``max_distance``); legs are
-    revisited until none changes (at most ``rounds``).
+    revisited until none changes, at most ``rounds`` times and until ``deadline``
+    (``time.perf_counter()``).
     """
     w = interaction_weights(problem, request)
     g = problem.graph
     if w is None or g is None:
         return routes
-    cm_ = request.cost_model
+    gamma = request.cost_model.gamma
+    static = g.congestion(slice(None), g.edge_traffic)
     paths = [list(leg_paths(problem, r) or []) if r.stops else [] for r in routes]
     arcs = [[_arcs(g, nodes) for nodes in legs] for legs in paths]
-    flow = [Counter(int(g.arc_edge[a]) for leg in legs for a in leg) for legs in arcs]
-    total = sum(flow, Counter())
-    length = [sum(float(g.edge_length[g.arc_edge[a]]) for leg in legs for a in leg) for legs in arcs]
+    n_edges = len(g.edge_length)
+    flow = np.array([np.bincount(g.arc_edge[np.concatenate(legs)], minlength=n_edges) if legs else
+                     np.zeros(n_edges, np.int64) for legs in arcs])
+    total = flow.sum(axis=0)
+    length = [float(sum(g.edge_length[g.arc_edge[leg]].sum() for leg in legs)) for legs in arcs]
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
-            if not route.stops:
-                continue
-            for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])):
+            for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.stops else ():
+                if time.perf_counter() > deadline:
+                    return _with_paths(routes, paths)
                 old = arcs[r][k]
-                for a in old:
-                    e = int(g.arc_edge[a])
-                    flow[r][e] -= 1
-                    total[e] -= 1
-                others = np.zeros(len(w))
-                for e, f in total.items():
-                    others[e] += f
-                for e, f in flow[r].items():
-                    others[e] -= f
+                others = total - flow[r]  # unchanged by r's own legs
                 special = (_special(problem, i) + _special(problem, j)) / 2
-                edge_w = g.edge_length / (cm_.gamma * special) + g.congestion(slice(None), g.edge_traffic) + 2 * w * others
-                arc_w = edge_w[g.arc_edge]
-                new_nodes = _cheapest(g, arc_w, int(problem.stop_nodes[i]), int(problem.stop_nodes[j]))
-                new = _arcs(g, new_nodes) if new_nodes is not None else old
-                longer = g.edge_length[g.arc_edge[new]].sum() - g.edge_length[g.arc_edge[old]].sum()
-                if (new_nodes is not None and arc_w[new].sum() < arc_w[old].sum() - _EPS
-                        and length[r] + longer <= max_distance[r] + _EPS):
-                    arcs[r][k], paths[r][k], changed = new, new_nodes, True
-                    length[r] += longer
-                for a in arcs[r][k]:
-                    e = int(g.arc_edge[a])
-                    flow[r][e] += 1
-                    total[e] += 1
+                arc_w = (g.edge_length / (gamma * special) + static + 2 * w * others)[g.arc_edge]
+                new_nodes = cheapest_path(g, arc_w, int(problem.stop_nodes[i]), int(problem.stop_nodes[j]),
+                                          limit=float(arc_w[old].sum()) - _EPS)
+                if new_nodes is None:
+                    continue
+                new = _arcs(g, new_nodes)
+                longer = float(g.edge_length[g.arc_edge[new]].sum() - g.edge_length[g.arc_edge[old]].sum())
+                if length[r] + longer > max_distance[r] + _EPS:
+                    continue
+                np.subtract.at(flow[r], g.arc_edge[old], 1)
+                np.add.at(flow[r], g.arc_edge[new], 1)
+                np.subtract.at(total, g.arc_edge[old], 1)
+                np.add.at(total, g.arc_edge[new], 1)
+                arcs[r][k], paths[r][k], changed = np.asarray(new), new_nodes, True
+                length[r] += longer
         if not changed:
             break
+    return _with_paths(routes, paths)
+
+
+def _with_paths(routes: list[PlannedRoute], paths: list[list[list[int]]]) -> list[PlannedRoute]:
     return [PlannedRoute(r.agv, r.places, paths[k] if r.stops else None) for k, r in enumerate(routes)]
 
 
@@ -148,18 +146,5 @@ def _special(problem: Problem, place: int) -> float:
     return float(problem.cargo_tensor[place, 5]) if 0 < place < problem.n else cm.DEPOT_SPECIAL
 
 
-def _arcs(g, nodes: list[int]) -> list[int]:
-    return [g.arc(u, v) for u, v in zip(nodes[:-1], nodes[1:])]
-
-
-def _cheapest(g, arc_w: np.ndarray, source: int, target: int) -> list[int] | None:
-    import scipy.sparse as sp
-
-    m = sp.csr_matrix((arc_w, g.weight.indices, g.weight.indptr), shape=g.weight.shape)
-    _, pred = dijkstra(m, directed=True, indices=source, return_predecessors=True)
-    if target != source and pred[target] < 0:
-        return None
-    out = [target]
-    while out[-1] != source:
-        out.append(int(pred[out[-1]]))
-    return out[::-1]
+def _arcs(g, nodes: list[int]) -> np.ndarray:
+    return np.array([g.arc(u, v) for u, v in zip(nodes[:-1], nodes[1:])], dtype=np.int64)

@@ -27,8 +27,9 @@ log = logging.getLogger("service.planner")
 
 # Share of the time limit the colony may use; the rest pays for the report.
 _SOLVE_SHARE = 0.97
-# Fleets also re-route their legs after the search.
+# Fleets also re-route their legs after the search, until this share of the limit.
 _FLEET_SOLVE_SHARE = 0.9
+_FLEET_REROUTE_SHARE = 0.95
 
 
 class NeuralHeuristic(Protocol):
@@ -91,6 +92,13 @@ class Planner:
                 criteria.append(MaxIterations(opts.iterations))
             return MultipleCriteria(criteria)
 
+        def schedule(criteria: MultipleCriteria):
+            """Without a time limit the iteration count alone paces the search, so a seeded
+            plan bounded by iterations is the same on any machine."""
+            if opts.time_limit_ms is None and opts.iterations is not None:
+                return criteria.criteria[1].progress
+            return criteria.progress
+
         beta = model.beta if model is not None else None
         if request.agvs is None:
             params = self._params(request, problem.n, beta)
@@ -99,8 +107,10 @@ class Planner:
             unassigned: list[Unassigned] = []
             iterations, ants, stopped = result.iterations, params.n_ants, _stopped_by(result, opts.iterations)
         else:
+            criteria = stop(_FLEET_SOLVE_SHARE)
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
-                problem, request, eta, beta, stop(_FLEET_SOLVE_SHARE), seed
+                problem, request, eta, beta, criteria, schedule(criteria), seed,
+                deadline=start + budget * _FLEET_REROUTE_SHARE,
             )
 
         planned, totals = report(problem, request, routes, unassigned)
@@ -126,7 +136,7 @@ class Planner:
                  problem.n - 1, totals.agvs_used, elapsed, totals.cost)
         return response
 
-    def _plan_fleet(self, problem, request, eta, beta, stop, seed):
+    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, deadline):
         agvs = request.agvs
         data, unassigned = fleet.fleet_data(problem, request)
         o = request.solver
@@ -136,13 +146,13 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
         )
-        result = solve_fleet(data, eta, params, stop, seed=seed)
+        result = solve_fleet(data, eta, params, stop, seed=seed, schedule=schedule)
         routes = [
             PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
             for k, (a, stops) in enumerate(zip(agvs, result.routes))
         ]
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
-        routes = fleet.reroute(problem, request, routes, limits)
+        routes = fleet.reroute(problem, request, routes, limits, deadline)
         ids = problem.stop_ids
         unassigned += [
             Unassigned(id=ids[p], reason="fleet_capacity",

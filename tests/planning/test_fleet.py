@@ -1,0 +1,251 @@
+"""Fleet plans end to end: recomputed figures, capacities, unassigned reasons, terminals."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from service.config import Settings
+from service.domain.problem import build_problem
+from service.domain.schemas import PlanRequest
+from service.instances import fleet_request
+from service.planning.planner import Planner
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+
+@pytest.fixture(scope="module")
+def planner() -> Planner:
+    return Planner(Settings(warmup=False))
+
+
+def plan(planner: Planner, body: dict) -> dict:
+    return planner.plan(PlanRequest.model_validate(body)).model_dump(by_alias=True)
+
+
+def fleet_body(**solver) -> dict:
+    body = tiny_request(**solver)
+    body["agvs"] = [{"id": "A", "capacity": {"weight": 12}}, {"id": "B", "capacity": {"weight": 12, "items": 2}}]
+    return body
+
+
+def test_fleet_plan_recomputes(planner):
+    """Two AGVs on the tiny warehouse: every figure, flows included, follows from the request."""
+    body = fleet_body()
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert {r["agv"] for r in resp["routes"]} <= {"A", "B"} and not resp["unassigned"]
+
+
+def test_congested_fleet_recomputes_and_routes_meet(planner):
+    """A generated 3-level fleet with narrow lifts: routes congest each other, and every
+    figure of it (traffic per edge, induced congestion, utilisation) recomputes."""
+    body = fleet_request(60, 6, seed=3, levels=3, aisles=6, slots=12, solver={"time_limit_ms": 1500, "seed": 2})
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert resp["totals"]["induced_congestion"] > 0 and resp["totals"]["agvs_used"] >= 2
+
+
+def test_one_way_fleet_recomputes(planner):
+    body = fleet_request(40, 4, seed=5, levels=2, aisles=6, slots=12, one_way=True,
+                         solver={"time_limit_ms": 800, "seed": 2})
+    check_plan(body, plan(planner, body))
+
+
+def test_agv_traffic_zero_costs_the_sum_of_single_agv_routes(planner):
+    """kappa = 0: each route costs what it would cost alone (Eq. 9 on its legs' static costs)."""
+    body = fleet_request(40, 4, seed=7, levels=3, aisles=6, slots=12, solver={"iterations": 5, "seed": 1})
+    body["cost_model"] = {"agv_traffic": 0.0}
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    problem = build_problem(PlanRequest.model_validate(body))
+    index = {c["id"]: k for k, c in enumerate(body["cargo"], start=1)}
+    alone = 0.0
+    for route in resp["routes"]:
+        places = [0, *(index[s] for s in route["stops"]), 0]
+        cost = sum(problem.cost[a, b] for a, b in zip(places[:-1], places[1:]))
+        assert route["cost"] == pytest.approx(cost, rel=1e-12)
+        alone += cost
+    assert resp["totals"]["induced_congestion"] == 0.0
+    assert resp["totals"]["cost"] == pytest.approx(alone, rel=1e-12)
+
+
+def test_routes_spread_over_the_lifts_when_they_congest(planner):
+    """With the congestion between routes priced, the plan causes less of it than the same
+    search blind to it (agv_traffic 0), scored by the same formula."""
+    body = fleet_request(80, 10, seed=11, levels=3, aisles=6, slots=12, solver={"iterations": 6, "seed": 3})
+    aware = plan(planner, body)
+    blind_body = copy.deepcopy(body)
+    blind_body["cost_model"] = {"agv_traffic": 0.0}
+    blind = plan(planner, blind_body)
+    # Score the blind plan's routes with the congestion they cause each other.
+    from service.planning.report import PlannedRoute, report
+
+    req = PlanRequest.model_validate(body)
+    problem = build_problem(req)
+    index = {c["id"]: k for k, c in enumerate(body["cargo"], start=1)}
+    routes = [PlannedRoute(r["agv"], [0, *(index[s] for s in r["stops"]), 0]) for r in blind["routes"]]
+    _, scored = report(problem, req, routes, [])
+    assert aware["totals"]["induced_congestion"] < scored.induced_congestion
+    assert aware["totals"]["cost"] < scored.cost
+
+
+def test_seed_and_iterations_reproduce_a_fleet_plan(planner):
+    """Bounded by iterations, a seeded fleet plan is the same however fast the machine is."""
+    body = fleet_request(40, 4, seed=2, levels=2, aisles=6, slots=12, solver={"iterations": 3, "seed": 9})
+    a, b = plan(planner, body), plan(planner, body)
+    assert a["routes"] == b["routes"]
+
+
+def test_starts_and_ends_away_from_the_depot(planner):
+    """An AGV starting and ending elsewhere: its legs say 'start' and 'end' and begin and
+    finish at its nodes; another ends at the depot after starting elsewhere."""
+    body = tiny_request()
+    body["agvs"] = [{"id": "A", "start": "d", "end": "h", "capacity": {"items": 2}},
+                    {"id": "B", "start": "g", "capacity": {"items": 2}}]
+    body["agvs"][1]["end"] = "a"
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    ends = {r["agv"]: (r["legs"][0]["from"], r["legs"][-1]["to"]) for r in resp["routes"]}
+    assert ends.get("A", ("start", "end")) == ("start", "end")
+    assert ends.get("B", ("start", "depot")) == ("start", "depot")
+    assert len(resp["routes"]) == 2  # two items each: both must move
+
+
+def test_points_as_terminals_without_a_graph(planner):
+    body = {"depot": {"x": 0, "y": 0}, "metric": "manhattan",
+            "cargo": [{"id": i, "x": i % 5, "y": i // 5, "weight": 1} for i in range(1, 16)],
+            "agvs": [{"id": "n", "start": {"x": 0, "y": 4}, "capacity": {"weight": 8}},
+                     {"id": "s", "capacity": {"weight": 8}}],
+            "solver": {"iterations": 5, "seed": 0}}
+    resp = plan(planner, body)
+    check_plan(body, resp)
+
+
+def test_matrix_metric(planner):
+    """A small CVRP given as a matrix (VROOM-style): capacities hold, figures recompute."""
+    rng = np.random.default_rng(4)
+    xy = rng.random((13, 2)) * 100
+    dist = np.rint(np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))).tolist()
+    body = {"metric": "matrix", "matrix": {"distance": dist, "congestion": (np.array(dist) * 0.1).tolist()},
+            "cargo": [{"id": f"c{i}", "weight": int(w)} for i, w in enumerate(rng.integers(1, 9, 12), start=1)],
+            "agvs": [{"id": k, "capacity": {"weight": 15}} for k in range(5)],
+            "cost_model": {"alpha": 0, "beta": 0, "gamma": 1, "delta": 0}, "solver": {"iterations": 10, "seed": 1}}
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert resp["routes"][0]["legs"][0]["path"] is None and resp["totals"]["max_utilisation"] is None
+
+
+# ------------------------------------------------------------------ unassigned
+
+
+def test_exceeds_capacity(planner):
+    body = fleet_body()
+    body["cargo"][0]["weight"] = 50.0
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert [(u["id"], u["reason"]) for u in resp["unassigned"]] == [("p1", "exceeds_capacity")]
+
+
+def test_unreachable(planner):
+    body = fleet_body()
+    body["warehouse"]["nodes"].append({"id": "island", "x": 9, "y": 9})
+    body["cargo"].append({"id": "q", "node": "island"})
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert [(u["id"], u["reason"]) for u in resp["unassigned"]] == [("q", "unreachable")]
+
+
+def test_max_distance(planner):
+    """p3 sits up the lift, 8 there and back; AGVs may drive 7 at most."""
+    body = fleet_body()
+    for agv in body["agvs"]:
+        agv["max_distance"] = 7.0
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    reasons = {u["id"]: u["reason"] for u in resp["unassigned"]}
+    assert reasons.get("p3") == "max_distance"
+    assert all(r["distance"] <= 7.0 + 1e-9 for r in resp["routes"])
+
+
+def test_fleet_capacity_leaves_the_lowest_priority_behind(planner):
+    """Room for three of four cargo: the one with the lowest priority stays behind."""
+    body = fleet_body(iterations=20)
+    body["agvs"] = [{"id": "A", "capacity": {"items": 2}}, {"id": "B", "capacity": {"items": 1}}]
+    for c, prio in zip(body["cargo"], (3, 1, 2, 5)):
+        c["priority"] = prio
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert [(u["id"], u["reason"]) for u in resp["unassigned"]] == [("p2", "fleet_capacity")]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10**6), agvs=st.integers(1, 4), cap=st.floats(5, 60))
+def test_capacities_are_never_exceeded(planner, seed, agvs, cap):
+    """Random weights and capacities: no route carries more than its AGV, each cargo once."""
+    rng = np.random.default_rng(seed)
+    body = {"depot": {"x": 0, "y": 0}, "metric": "euclidean",
+            "cargo": [{"id": i, "x": float(x), "y": float(y), "weight": float(w), "size": float(z)}
+                      for i, (x, y, w, z) in enumerate(rng.random((18, 4)) * [10, 10, 20, 3], start=1)],
+            "agvs": [{"id": k, "capacity": {"weight": cap, "size": 6.0, "items": 5}} for k in range(agvs)],
+            "solver": {"iterations": 3, "seed": seed % 1000}}
+    check_plan(body, plan(planner, body))
+
+
+# ------------------------------------------------------------------ bad fleet requests
+
+
+@pytest.mark.parametrize(("name", "mutate", "code", "field"), [
+    ("duplicate agv", lambda b: b["agvs"].append({"id": "A"}), "duplicate_agv", "agvs[2].id"),
+    ("unknown start", lambda b: b["agvs"][0].update(start="nowhere"), "unknown_node", "agvs[0].start"),
+    ("point start on a graph", lambda b: b["agvs"][1].update(end={"x": 0, "y": 0}), "terminal_not_node",
+     "agvs[1].end"),
+    ("negative capacity", lambda b: b["agvs"][0]["capacity"].update(weight=-1), "validation_error",
+     "agvs[0].capacity.weight"),
+    ("zero max distance", lambda b: b["agvs"][0].update(max_distance=0), "validation_error", "agvs[0].max_distance"),
+    ("reserved cargo id", lambda b: b["cargo"][0].update(id="start"), "duplicate_cargo", "cargo[0].id"),
+    ("zero priority", lambda b: b["cargo"][0].update(priority=0), "validation_error", "cargo[0].priority"),
+    ("empty fleet", lambda b: b.update(agvs=[]), "validation_error", "agvs"),
+])
+def test_bad_fleet_requests_name_the_field(client, name, mutate, code, field):
+    body = fleet_body()
+    mutate(body)
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"]["code"], r.json()["error"]["field"]) == (code, field)
+
+
+def _matrix_body() -> dict:
+    return {"metric": "matrix", "matrix": {"distance": [[0, 2, 3], [2, 0, 4], [3, 4, 0]]},
+            "cargo": [{"id": "a"}, {"id": "b"}]}
+
+
+@pytest.mark.parametrize(("name", "mutate", "code", "field"), [
+    ("short row", lambda b: b["matrix"]["distance"][1].pop(), "bad_matrix", "matrix.distance[1]"),
+    ("missing row", lambda b: b["matrix"]["distance"].pop(), "bad_matrix", "matrix.distance"),
+    ("negative entry", lambda b: b["matrix"]["distance"][0].__setitem__(1, -2), "validation_error",
+     "matrix.distance[0][1]"),
+    ("congestion shape", lambda b: b["matrix"].update(congestion=[[0]]), "bad_matrix", "matrix.congestion[0]"),
+    ("depot with a matrix", lambda b: b.update(depot="d0"), "unexpected_field", "depot"),
+    ("matrix without the metric", lambda b: b.update(metric="euclidean"), "unexpected_field", "matrix"),
+    ("metric without a matrix", lambda b: b.pop("matrix"), "missing_matrix", "matrix"),
+    ("terminal with a matrix", lambda b: b.update(agvs=[{"id": 1, "start": "x"}]), "unexpected_field",
+     "agvs[0].start"),
+])
+def test_bad_matrix_requests_name_the_field(client, name, mutate, code, field):
+    body = _matrix_body()
+    mutate(body)
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"]["code"], r.json()["error"]["field"]) == (code, field)
+
+
+def test_matrix_without_agvs_is_a_single_route(client):
+    body = _matrix_body()
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    check_plan(body, r.json())
