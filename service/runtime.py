@@ -37,6 +37,18 @@ _WARMUP_REQUESTS = [
         "cargo": [{"id": i, "x": (i * 37) % 11, "y": (i * 53) % 13} for i in range(1, 20)],
         "solver": {"iterations": 3, "seed": 1},
     },
+    # A fleet on two levels (flows between routes) compiles the fleet kernels.
+    {
+        "warehouse": {
+            "nodes": [{"id": i, "x": i % 6, "y": 0, "z": 4 * (i // 6)} for i in range(12)],
+            "edges": [{"source": i, "target": i + 1, "traffic": 1} for i in range(11) if i != 5]
+            + [{"source": 0, "target": 6, "capacity": 2}, {"source": 5, "target": 11, "directed": True}],
+        },
+        "depot": 0,
+        "cargo": [{"id": f"c{i}", "node": i, "weight": 1 + i % 3} for i in range(1, 12)],
+        "agvs": [{"id": k, "capacity": {"weight": 9, "items": 5}} for k in range(3)],
+        "solver": {"iterations": 2, "seed": 1},
+    },
 ]
 
 

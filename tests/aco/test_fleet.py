@@ -1,0 +1,135 @@
+"""The fleet engine on its own: optimal on tiny instances, exact incremental flows."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from service.aco import MaxIterations
+from service.aco.fleet import FleetParams, _customer_lists, solve_fleet
+from service.aco.route_search import construct, local_search, ruin_recreate
+from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount
+from service.domain.cost import expert_heuristic
+from service.domain.problem import build_problem
+from service.domain.schemas import PlanRequest
+from service.instances import fleet_request
+from service.planning.fleet import fleet_data
+from service.planning.report import PlannedRoute, report
+
+
+def _cvrp(seed: int, n: int = 7, asymmetric: bool = False):
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n + 1, 2)) * 10
+    cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
+    if asymmetric:
+        cost = cost * (1 + rng.random(cost.shape))
+    demand = np.zeros((n + 1, 3))
+    demand[1:, 0] = rng.integers(1, 6, n)
+    demand[1:, 2] = 1
+    priority = np.r_[0.0, np.ones(n)]
+    k = 3
+    cap = np.full((k, 3), np.inf)
+    cap[:, 0] = 10
+    data = make_data(cost, cost, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap, np.full(k, np.inf))
+    return data, cost, demand
+
+
+def _brute_force(cost, demand, capacity=10, vehicles=3):
+    """Every order of the customers cut into at most ``vehicles`` routes."""
+    n = len(cost) - 1
+    c = cost.tolist()
+    w = demand[:, 0].tolist()
+    best = np.inf
+    for perm in itertools.permutations(range(1, n + 1)):
+        for cuts in itertools.combinations_with_replacement(range(n + 1), vehicles - 1):
+            bounds = (0, *cuts, n)
+            total = 0.0
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                part = perm[a:b]
+                if not part:
+                    continue
+                if sum(w[x] for x in part) > capacity:
+                    total = np.inf
+                    break
+                total += c[0][part[0]] + sum(c[x][y] for x, y in zip(part[:-1], part[1:])) + c[part[-1]][0]
+            best = min(best, total)
+    return best
+
+
+@pytest.mark.parametrize("asymmetric", [False, True])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_optimal_on_tiny_cvrp(seed, asymmetric):
+    """Seven customers, three vehicles of capacity 10: the brute-force optimum."""
+    data, cost, demand = _cvrp(seed, asymmetric=asymmetric)
+    res = solve_fleet(data, expert_heuristic(cost + np.eye(len(cost))), FleetParams(chain=200), MaxIterations(20), seed=1)
+    assert res.cost == pytest.approx(_brute_force(cost, demand), rel=1e-9)
+    assert not res.unserved
+    for stops in res.routes:
+        assert demand[stops, 0].sum() <= 10
+
+
+def test_unserved_when_the_fleet_is_full():
+    """Total demand beyond the fleet's: some customers stay unserved, the rest fit."""
+    data, cost, demand = _cvrp(3, n=12)
+    data = data._replace(v_cap=np.array([[8.0, np.inf, np.inf]] * 3))
+    res = solve_fleet(data, expert_heuristic(cost + np.eye(len(cost))), FleetParams(chain=100), MaxIterations(5))
+    served = [x for r in res.routes for x in r]
+    assert res.unserved and sorted(served + res.unserved) == list(range(1, 13))
+    assert all(demand[r, 0].sum() <= 8 for r in res.routes)
+
+
+@pytest.fixture(scope="module")
+def congested():
+    body = fleet_request(50, 5, seed=4, levels=3, aisles=6, slots=12)
+    req = PlanRequest.model_validate(body)
+    problem = build_problem(req)
+    data, _ = fleet_data(problem, req)
+    assert data.flow_on
+    return req, problem, data
+
+
+def test_incremental_flows_match_a_recount(congested):
+    """After construction, local search and a ruin-and-recreate chain, the induced
+    congestion kept move by move equals a recount from the routes, and the report's."""
+    req, problem, data = congested
+    custs = np.flatnonzero(data.priority > 0).astype(np.int32)
+    eta_b = expert_heuristic(problem.cost) ** 2
+    cand = _customer_lists(-eta_b, custs, 8)
+    sym = data.cost + data.cost.T
+    nbr = _customer_lists(sym, custs, 10)
+    adj = custs[np.argsort(sym[:, custs], axis=1, kind="stable")].astype(np.int32)
+    s, best, save, check = new_sol(data), new_sol(data), new_sol(data), new_sol(data)
+    x = new_scratch(data)
+    construct(data, s, x, np.ones_like(eta_b), eta_b, cand, custs, 3)
+    recount(data, s)
+    assert local_search(data, s, x, nbr, custs, 20) > 0
+    copy_sol(s, best, True)
+    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
+    for sol in (s, best):
+        copy_sol(sol, check, True)
+        recount(data, check)
+        assert sol.obj[1] == pytest.approx(check.obj[1], rel=1e-9)
+        assert (sol.flow == check.flow).all() and (sol.total == check.total).all()
+        routes = [PlannedRoute(k, [0, *stops, 0]) for k, stops in enumerate(get_routes(data, sol))]
+        _, totals = report(problem, req, routes, [])
+        assert totals.cost == pytest.approx(plan_cost(sol), rel=1e-9)
+        assert totals.induced_congestion == pytest.approx(sol.obj[1], rel=1e-9)
+
+
+def test_local_search_never_worsens_and_keeps_capacity(congested):
+    req, problem, data = congested
+    custs = np.flatnonzero(data.priority > 0).astype(np.int32)
+    eta_b = expert_heuristic(problem.cost)
+    cand = _customer_lists(-eta_b, custs, 8)
+    nbr = _customer_lists(data.cost + data.cost.T, custs, 10)
+    x = new_scratch(data)
+    for seed in range(3):
+        s = new_sol(data)
+        construct(data, s, x, np.ones_like(eta_b), eta_b, cand, custs, seed)
+        recount(data, s)
+        before = plan_cost(s)
+        local_search(data, s, x, nbr, custs, 20)
+        assert plan_cost(s) <= before + 1e-9
+        assert (s.load <= data.v_cap + 1e-9).all()
