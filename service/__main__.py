@@ -10,11 +10,10 @@ from pathlib import Path
 
 
 def _serve(args: argparse.Namespace) -> int:
-    import uvicorn
+    from service.api.server import serve
+    from service.config import get_settings
 
-    from service.api.app import create_app
-
-    uvicorn.run(create_app(), host=args.host, port=args.port, log_level="info")
+    serve(get_settings(), args.host, args.port)
     return 0
 
 
@@ -22,7 +21,7 @@ def _plan(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from service.config import get_settings
-    from service.domain.errors import InvalidRequest
+    from service.domain.errors import ServiceError
     from service.domain.schemas import PlanRequest
     from service.planning.planner import Planner
     from service.store import ModelStore
@@ -37,8 +36,8 @@ def _plan(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         print(exc, file=sys.stderr)
         return 2
-    except InvalidRequest as exc:
-        print(json.dumps({"error": {"code": exc.code, "message": exc.message, "field": exc.field}}), file=sys.stderr)
+    except ServiceError as exc:
+        print(json.dumps(exc.body()), file=sys.stderr)
         return 2
     print(response.model_dump_json(by_alias=True, indent=2))
     return 0

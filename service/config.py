@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 _REPO_STORE = Path(__file__).resolve().parent.parent / "model_store"
@@ -38,12 +38,22 @@ class Settings(BaseSettings):
 
     # Execution.
     workers: int = Field(2, ge=1, description="Planning thread-pool size")
+    max_queue: int | None = Field(
+        None, ge=0, description="Plans admitted beyond the workers, waiting for one (default 2 x workers); "
+        "the next is refused at once with 503 and Retry-After"
+    )
     warmup: bool = Field(True, description="Compile the kernels before /readyz turns 200")
 
     @field_validator("model_store")
     @classmethod
     def _expand(cls, v: Path) -> Path:
         return v.expanduser()
+
+    @model_validator(mode="after")
+    def _queue(self) -> Settings:
+        if self.max_queue is None:
+            self.max_queue = 2 * self.workers
+        return self
 
 
 @lru_cache

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from service.domain.errors import InvalidRequest
+from service.domain.errors import InvalidRequest, ModelUnavailable
 from service.domain.problem import Problem
 from service.domain.schemas import ModelRef
 from service.model import features as feats
@@ -178,9 +178,9 @@ class ModelStore:
         if version is None:
             model = self.default()
             if model is None:
-                raise InvalidRequest(
+                raise ModelUnavailable(
                     "no_model", f"no model is loaded ({self.empty_reason()}): use heuristic 'expert'",
-                    "solver.heuristic", 503,
+                    "solver.heuristic",
                 )
             return model
         model = self._models.get((self.name, version))

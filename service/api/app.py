@@ -9,7 +9,7 @@ from fastapi.routing import APIRoute
 
 import service
 from service.api import errors
-from service.api.limits import BodySizeLimit
+from service.api.limits import Arrival, BodySizeLimit
 from service.api.routes import health, models, plans
 from service.config import Settings, get_settings
 from service.runtime import Service
@@ -39,6 +39,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = Service(settings)
     errors.install(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(Arrival)  # outermost: added last
     for r in (plans.router, models.router, health.router):
         app.include_router(r)
     return app

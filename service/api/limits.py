@@ -1,10 +1,27 @@
-"""Request-body size limit, enforced while the body streams in (not only by header)."""
+"""Request-body size limit, enforced while the body streams in (not only by header),
+and the arrival time every request's time limit counts from."""
 
 from __future__ import annotations
 
 import json
+import time
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.domain.errors import envelope
+
+
+class Arrival:
+    """Stamp ``request.state.arrival`` (``time.perf_counter()``) before anything else runs,
+    so reading and validating a large body is spent from the request's time limit too."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            scope.setdefault("state", {})["arrival"] = time.perf_counter()
+        await self.app(scope, receive, send)
 
 
 class BodySizeLimit:
@@ -46,9 +63,7 @@ class BodySizeLimit:
                 await self._reject(send)
 
     async def _reject(self, send: Send) -> None:
-        body = json.dumps(
-            {"error": {"code": "too_large", "message": f"request body over {self.max_bytes} bytes", "field": None}}
-        ).encode()
+        body = json.dumps(envelope("too_large", f"request body over {self.max_bytes} bytes")).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})

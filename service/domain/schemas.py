@@ -236,3 +236,27 @@ class PlanResponse(BaseModel):
     unassigned: list[Unassigned] = Field(default_factory=list)
     totals: Totals
     solver: SolverReport
+
+
+# ---------------------------------------------------------------- errors
+
+
+class ErrorDetail(BaseModel):
+    field: str | None
+    message: str
+    type: str
+
+
+class ErrorBody(BaseModel):
+    code: str = Field(description="Machine-readable reason, e.g. unknown_node, overloaded, deadline_exceeded")
+    message: str
+    field: str | None = Field(description="The offending field, e.g. cargo[3].node; null where none is to blame")
+    details: list[ErrorDetail] | None = Field(None, description="Every validation error (validation_error only)")
+    retry_after: int | None = Field(None, description="Seconds until a retry is likely admitted (503 overloaded, "
+                                    "also in the Retry-After header)")
+
+
+class ErrorResponse(BaseModel):
+    """Every 4xx and 5xx body."""
+
+    error: ErrorBody

@@ -17,7 +17,7 @@ from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteri
 from service.aco.fleet import FleetParams, solve_fleet
 from service.config import Settings
 from service.domain import cost as cm
-from service.domain.errors import InvalidRequest
+from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
 from service.domain.problem import DEPOT, Problem, build_problem
 from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
 from service.planning import fleet
@@ -56,28 +56,26 @@ class Planner:
         self.settings = settings
         self.models = models
 
-    def plan(self, request: PlanRequest) -> PlanResponse:
-        """Plan one request; the clock of its time limit starts here.
+    def plan(self, request: PlanRequest, start: float | None = None) -> PlanResponse:
+        """Plan one request; the clock of its time limit starts at ``start`` (the
+        request's arrival, ``time.perf_counter()`` seconds; default now).
 
         Raises
         ------
-        InvalidRequest
-            For anything in the request that cannot be planned, naming the field.
+        ServiceError
+            InvalidRequest for anything in the request that cannot be planned, naming the
+            field; TooLarge beyond the size limits; ModelUnavailable without a model.
         """
-        start = time.perf_counter()
-        self._check_limits(request)
+        start = time.perf_counter() if start is None else start
+        check_limits(self.settings, request)
         opts = request.solver
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
-        limit_ms = opts.time_limit_ms
-        if limit_ms is None and opts.iterations is None:
-            limit_ms = self.settings.default_time_limit_ms
+        limit_ms = time_limit_ms(self.settings, request)
         # Resolve the model before the clock-heavy work, so a bad version fails fast.
         model = None
         if opts.heuristic == "neural":
             if self.models is None:
-                raise InvalidRequest(
-                    "no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic", 503
-                )
+                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
             model = self.models.get(opts.model_version)
 
         problem = build_problem(request)
@@ -164,26 +162,6 @@ class Planner:
         stopped = "iterations" if o.iterations is not None and result.iterations >= o.iterations else "time_limit"
         return routes, unassigned, result.iterations, params.n_ants, stopped
 
-    def _check_limits(self, request: PlanRequest) -> None:
-        s, o = self.settings, request.solver
-        too_large = [
-            ("cargo", len(request.cargo), s.max_cargo),
-            ("warehouse.nodes", len(request.warehouse.nodes) if request.warehouse else 0, s.max_nodes),
-            ("warehouse.edges", len(request.warehouse.edges) if request.warehouse else 0, s.max_edges),
-            ("agvs", len(request.agvs) if request.agvs else 0, s.max_agvs),
-        ]
-        for field, count, limit in too_large:
-            if count > limit:
-                raise InvalidRequest("too_large", f"{count} items, the limit is {limit}", field, 413)
-        bounds = [
-            ("solver.time_limit_ms", o.time_limit_ms, s.max_time_limit_ms),
-            ("solver.iterations", o.iterations, s.max_iterations),
-            ("solver.ants", o.ants, s.max_ants),
-        ]
-        for field, value, limit in bounds:
-            if value is not None and value > limit:
-                raise InvalidRequest("out_of_range", f"{value} exceeds the limit {limit}", field)
-
     def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
         o = request.solver
         default_ants = ColonyParams.n_ants if o.local_search else max(16, min(64, n))
@@ -193,6 +171,42 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else ColonyParams.beta,
         )
+
+
+def time_limit_ms(settings: Settings, request: PlanRequest) -> int | None:
+    """The request's time limit: its own, else the default unless it caps iterations."""
+    opts = request.solver
+    if opts.time_limit_ms is None and opts.iterations is None:
+        return settings.default_time_limit_ms
+    return opts.time_limit_ms
+
+
+def deadline_of(settings: Settings, request: PlanRequest, arrival: float) -> float:
+    """When the plan of a request arriving at ``arrival`` must be done."""
+    return arrival + (time_limit_ms(settings, request) or settings.max_time_limit_ms) / 1000.0
+
+
+def check_limits(settings: Settings, request: PlanRequest) -> None:
+    """The size limits (TooLarge) and solver bounds (InvalidRequest) of a request: cheap,
+    so the service checks them before the request takes a place in the queue."""
+    s, o = settings, request.solver
+    too_large = [
+        ("cargo", len(request.cargo), s.max_cargo),
+        ("warehouse.nodes", len(request.warehouse.nodes) if request.warehouse else 0, s.max_nodes),
+        ("warehouse.edges", len(request.warehouse.edges) if request.warehouse else 0, s.max_edges),
+        ("agvs", len(request.agvs) if request.agvs else 0, s.max_agvs),
+    ]
+    for field, count, limit in too_large:
+        if count > limit:
+            raise TooLarge("too_large", f"{count} items, the limit is {limit}", field)
+    bounds = [
+        ("solver.time_limit_ms", o.time_limit_ms, s.max_time_limit_ms),
+        ("solver.iterations", o.iterations, s.max_iterations),
+        ("solver.ants", o.ants, s.max_ants),
+    ]
+    for field, value, limit in bounds:
+        if value is not None and value > limit:
+            raise InvalidRequest("out_of_range", f"{value} exceeds the limit {limit}", field)
 
 
 def _stopped_by(result: Result, iterations: int | None) -> Literal["time_limit", "iterations", "exact"]:

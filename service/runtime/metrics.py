@@ -29,7 +29,18 @@ class Metrics:
             buckets=(1, 10, 50, 100, 200, 500, 1000, 2000),
         )
         self.queue_depth = Gauge(
-            "nahaco_pool_queue_depth", "Plans waiting for or running on the thread pool", registry=r
+            "nahaco_pool_queue_depth", "Admitted plans waiting for a planning thread", registry=r
+        )
+        self.in_flight = Gauge(
+            "nahaco_plans_in_flight", "Admitted plans, waiting or running", registry=r
+        )
+        self.rejections = Counter(
+            "nahaco_plan_rejections", "Plans refused before they ran, by reason "
+            "(overloaded, shutting_down, deadline_exceeded, too_large)", ["reason"], registry=r,
+        )
+        self.queue_wait = Histogram(
+            "nahaco_plan_queue_wait_seconds", "Time from a plan's arrival to its start on a planning thread",
+            registry=r, buckets=(0.001, 0.005, 0.01, 0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10),
         )
         self.model_info = Gauge(
             "nahaco_model_in_use", "1 for the default model version", ["name", "version"], registry=r

@@ -1,0 +1,171 @@
+"""The running service: settings, store, planner, admission, thread pool, metrics, readiness."""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+from service.config import Settings
+from service.domain.errors import DeadlineExceeded, Overloaded, ServiceError, TooLarge
+from service.domain.schemas import PlanRequest, PlanResponse
+from service.planning.planner import Planner, check_limits, deadline_of
+from service.runtime import warmup
+from service.runtime.admission import Admission, Ticket
+from service.runtime.metrics import Metrics
+from service.store import ModelStore
+
+log = logging.getLogger("service")
+
+class Service:
+    """One instance of the service. Routes reach it through ``service.api.deps``."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.metrics = Metrics()
+        self.store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
+        self.planner = Planner(settings, self.store)
+        self.pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="plan")
+        self.admission = Admission(settings.workers, settings.max_queue)
+        self._warm = threading.Event()
+        self._draining = threading.Event()
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def start(self) -> None:
+        """Load the store now and warm the kernels in the background."""
+        self.store.reload()
+        self._publish_model()
+        # Everything alive now (modules, torch, the model) lives as long as the process:
+        # moving it out of the collector's reach keeps full collections, which a plan's
+        # report of thousands of small objects triggers, from pausing the plan for 100 ms+.
+        gc.freeze()
+        if self.settings.warmup:
+            threading.Thread(target=self._warmup, name="warmup", daemon=True).start()
+        else:
+            self._warm.set()
+
+    def drain(self) -> None:
+        """Graceful shutdown begins: not ready, nothing new admitted; plans in flight go on."""
+        if not self._draining.is_set():
+            log.info("draining: %d plans in flight finish, no new ones are admitted", self.admission.in_flight)
+        self._draining.set()
+        self.admission.close()
+
+    def stop(self) -> None:
+        self.drain()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def _warmup(self) -> None:
+        t = time.perf_counter()
+        try:
+            for body in warmup.REQUESTS:
+                self.planner.plan(PlanRequest.model_validate(body))
+                if self.store.default() is not None:
+                    neural = {**body, "solver": {**body["solver"], "heuristic": "neural"}}
+                    self.planner.plan(PlanRequest.model_validate(neural))
+        except Exception:  # readiness stays false, and the log says why
+            log.exception("warm-up failed; the service will not report ready")
+            return
+        self._warm.set()
+        log.info("kernels warm after %.1f s", time.perf_counter() - t)
+
+    def _publish_model(self) -> None:
+        self.metrics.model_info.clear()
+        model = self.store.default()
+        if model is not None:
+            self.metrics.model_info.labels(model.ref.name, str(model.ref.version)).set(1)
+
+    def reload_models(self) -> dict:
+        report = self.store.reload()
+        self._publish_model()
+        return report
+
+    # ---------------------------------------------------------------- readiness
+
+    def readiness(self) -> tuple[bool, dict]:
+        """Ready once the kernels are warm and the default model is loaded, or the
+        store is empty (expert-only mode, said in the body); never while draining."""
+        model = self.store.default()
+        expert_only = model is None and self.store.expert_only()
+        body = {
+            "kernels_warm": self._warm.is_set(),
+            "draining": self._draining.is_set(),
+            "model": model.ref.model_dump() if model is not None else None,
+            "mode": "neural+expert" if model is not None else ("expert-only" if expert_only else "model-missing"),
+        }
+        if model is None:
+            body["reason"] = self.store.empty_reason()
+        ready = self._warm.is_set() and (model is not None or expert_only) and not self._draining.is_set()
+        return ready, body
+
+    # ---------------------------------------------------------------- planning
+
+    async def plan(self, request: PlanRequest, arrival: float | None = None) -> PlanResponse:
+        """Admit, queue and plan on the thread pool, so the event loop keeps serving.
+
+        The time limit counts from ``arrival`` (default now): the queue wait is spent from
+        it, and a plan whose deadline passes before a thread is free never starts.
+
+        Raises
+        ------
+        ServiceError
+            TooLarge before queueing, Overloaded when refused, DeadlineExceeded when the
+            time limit ran out in the queue, or whatever the planner raises.
+        """
+        arrival = time.perf_counter() if arrival is None else arrival
+        m = self.metrics
+        try:
+            check_limits(self.settings, request)  # before it takes a place in the queue
+            ticket = self.admission.admit(arrival, deadline_of(self.settings, request, arrival))
+        except (TooLarge, Overloaded) as exc:
+            m.rejections.labels("too_large" if isinstance(exc, TooLarge) else exc.code).inc()
+            raise
+        self._gauges()
+        try:
+            work = self.pool.submit(self._run, request, ticket)
+            waiting = asyncio.wrap_future(work)
+            try:
+                response = await asyncio.wait_for(asyncio.shield(waiting), ticket.deadline - time.perf_counter())
+            except TimeoutError:
+                if not work.cancel():  # already running: it ends by its own deadline
+                    response = await waiting
+                else:
+                    raise self._expired(ticket) from None
+        finally:
+            self.admission.release(ticket)
+            self._gauges()
+        m.latency.observe(time.perf_counter() - arrival)
+        m.cost.observe(response.totals.cost)
+        m.congestion.observe(response.totals.congestion)
+        m.stops.observe(len(request.cargo))
+        version = str(response.model.version) if response.model else "none"
+        m.model_plans.labels(response.solver.heuristic, version).inc()
+        return response
+
+    def _run(self, request: PlanRequest, ticket: Ticket) -> PlanResponse:
+        """On a planning thread: start the plan unless its deadline passed in the queue."""
+        self.admission.start(ticket)
+        self._gauges()
+        self.metrics.queue_wait.observe(ticket.started - ticket.arrival)
+        if ticket.started >= ticket.deadline:
+            raise self._expired(ticket)
+        return self.planner.plan(request, start=ticket.arrival)
+
+    def _expired(self, ticket: Ticket) -> DeadlineExceeded:
+        self.metrics.rejections.labels("deadline_exceeded").inc()
+        waited = time.perf_counter() - ticket.arrival
+        return DeadlineExceeded(
+            "deadline_exceeded", f"the time limit ran out after {waited:.2f} s waiting for a planning thread; "
+            "the plan was not started", "solver.time_limit_ms",
+        )
+
+    def _gauges(self) -> None:
+        self.metrics.in_flight.set(self.admission.in_flight)
+        self.metrics.queue_depth.set(self.admission.queued)
+
+
+__all__ = ["Service", "ServiceError"]

@@ -1,0 +1,38 @@
+"""Requests planned once at start-up: between them they compile every kernel, so no
+user request pays for the JIT (numba caches the machine code on disk after the first)."""
+
+from __future__ import annotations
+
+REQUESTS = [
+    # A tiny one-way-aisle warehouse (asymmetric costs) and a metric instance: between
+    # them they compile every kernel, so no user request pays for the JIT.
+    {
+        "warehouse": {
+            "nodes": [{"id": i, "x": i % 4, "y": i // 4, "z": 0} for i in range(12)],
+            "edges": [{"source": i, "target": i + 1, "directed": i % 2 == 0, "traffic": 3}
+                      for i in range(11)]
+            + [{"source": i, "target": i + 4} for i in range(8)],
+        },
+        "depot": 0,
+        "cargo": [{"id": f"c{i}", "node": i, "size": 1, "weight": 2} for i in range(1, 12)],
+        "solver": {"iterations": 3, "seed": 1},
+    },
+    {
+        "depot": {"x": 0, "y": 0},
+        "metric": "euclidean",
+        "cargo": [{"id": i, "x": (i * 37) % 11, "y": (i * 53) % 13} for i in range(1, 20)],
+        "solver": {"iterations": 3, "seed": 1},
+    },
+    # A fleet on two levels (flows between routes) compiles the fleet kernels.
+    {
+        "warehouse": {
+            "nodes": [{"id": i, "x": i % 6, "y": 0, "z": 4 * (i // 6)} for i in range(12)],
+            "edges": [{"source": i, "target": i + 1, "traffic": 1} for i in range(11) if i != 5]
+            + [{"source": 0, "target": 6, "capacity": 2}, {"source": 5, "target": 11, "directed": True}],
+        },
+        "depot": 0,
+        "cargo": [{"id": f"c{i}", "node": i, "weight": 1 + i % 3} for i in range(1, 12)],
+        "agvs": [{"id": k, "capacity": {"weight": 9, "items": 5}} for k in range(3)],
+        "solver": {"iterations": 2, "seed": 1},
+    },
+]
