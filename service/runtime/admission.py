@@ -24,6 +24,7 @@ class Ticket:
 
     arrival: float
     deadline: float
+    queued: bool = False  # admitted behind other plans (no worker was free)
     started: float | None = None
     id: int = field(default=0, compare=False)
 
@@ -69,13 +70,14 @@ class Admission:
                     "overloaded", f"all {self.capacity} planning places are taken", self._retry_after(now)
                 )
             start = self._start_time(now)
-            if start >= deadline:
+            queued = start > now
+            if queued and start >= deadline:
                 raise Overloaded(
                     "overloaded", f"the plans ahead would keep this one waiting {start - now:.2f} s, past its "
                     "time limit", self._retry_after(now),
                 )
             self._next += 1
-            ticket = Ticket(arrival, deadline, id=self._next)
+            ticket = Ticket(arrival, deadline, queued=queued, id=self._next)
             self._tickets[ticket.id] = ticket
             return ticket
 
@@ -109,6 +111,8 @@ class Admission:
         running = [self._expected_finish(t, t.started) for t in self._tickets.values() if t.started is not None]
         queued = sorted((t for t in self._tickets.values() if t.started is None), key=lambda t: t.id)
         slots = [now] * max(0, self.workers - len(running)) + running
+        if not slots:
+            return now
         heapq.heapify(slots)
         for t in queued:
             begin = max(now, heapq.heappop(slots))

@@ -32,11 +32,18 @@ class Service:
         self.admission = Admission(settings.workers, settings.max_queue)
         self._warm = threading.Event()
         self._draining = threading.Event()
+        self._stopped = False
 
     # ---------------------------------------------------------------- lifecycle
 
     def start(self) -> None:
-        """Load the store now and warm the kernels in the background."""
+        """Load the store now and warm the kernels in the background. A stopped service
+        starts again with a fresh pool and queue (an app's lifespan may run twice)."""
+        if self._stopped:
+            self.pool = ThreadPoolExecutor(self.settings.workers, thread_name_prefix="plan")
+            self.admission = Admission(self.settings.workers, self.settings.max_queue)
+            self._draining.clear()
+            self._stopped = False
         self.store.reload()
         self._publish_model()
         # Everything alive now (modules, torch, the model) lives as long as the process:
@@ -58,6 +65,7 @@ class Service:
     def stop(self) -> None:
         self.drain()
         self.pool.shutdown(wait=True, cancel_futures=True)
+        self._stopped = True
 
     def _warmup(self) -> None:
         t = time.perf_counter()
@@ -128,8 +136,11 @@ class Service:
         try:
             work = self.pool.submit(self._run, request, ticket)
             waiting = asyncio.wrap_future(work)
+            # A queued plan is answered at its deadline if it has not started by then; one
+            # that got a free worker plans whatever its time limit (it may be tiny).
+            timeout = ticket.deadline - time.perf_counter() if ticket.queued else None
             try:
-                response = await asyncio.wait_for(asyncio.shield(waiting), ticket.deadline - time.perf_counter())
+                response = await asyncio.wait_for(asyncio.shield(waiting), timeout)
             except TimeoutError:
                 if not work.cancel():  # already running: it ends by its own deadline
                     response = await waiting
@@ -151,7 +162,7 @@ class Service:
         self.admission.start(ticket)
         self._gauges()
         self.metrics.queue_wait.observe(ticket.started - ticket.arrival)
-        if ticket.started >= ticket.deadline:
+        if ticket.queued and ticket.started >= ticket.deadline:
             raise self._expired(ticket)
         return self.planner.plan(request, start=ticket.arrival)
 

@@ -1,0 +1,151 @@
+"""Overload: 16 concurrent 500-cargo plans at 1.5 s against the default service.
+
+    python -m bench.overload                 # starts `python -m service serve` on a free port
+    python -m bench.overload --clients 16 --time-limit-ms 1500
+
+Every 200 must arrive within its deadline (+25%), every other answer must be an
+immediate 503 with an integer Retry-After, /healthz must answer within 1 s throughout,
+and the service must plan normally afterwards. Prints one table and exits 1 if any of
+that fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import httpx
+
+from service.instances import warehouse_request
+
+
+@dataclass
+class Answer:
+    status: int
+    seconds: float
+    code: str | None
+    retry_after: str | None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(port: int, env: dict | None = None) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(port)],
+                            env={**os.environ, **(env or {})}, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=1).status_code == 200:
+                return proc
+        except httpx.TransportError:
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError("the service exited before it was ready")
+        time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError("the service did not become ready in 300 s")
+
+
+def run(base: str, clients: int, limit_ms: int, cargo: int) -> dict:
+    body = json.dumps(warehouse_request(cargo, 1, levels=4, aisles=20, slots=40,
+                                        solver={"time_limit_ms": limit_ms, "seed": 1})).encode()
+    headers = {"content-type": "application/json"}
+    answers: list[Answer] = []
+    health: list[float] = []
+    stop = threading.Event()
+
+    def client() -> None:
+        t = time.perf_counter()
+        r = httpx.post(f"{base}/v1/plans", content=body, headers=headers, timeout=60)
+        code = r.json().get("error", {}).get("code") if r.status_code != 200 else None
+        answers.append(Answer(r.status_code, time.perf_counter() - t, code, r.headers.get("retry-after")))
+
+    def probe() -> None:
+        while not stop.is_set():
+            t = time.perf_counter()
+            try:
+                httpx.get(f"{base}/healthz", timeout=5)
+                health.append(time.perf_counter() - t)
+            except httpx.TransportError:
+                health.append(float("inf"))
+            time.sleep(0.1)
+
+    prober = threading.Thread(target=probe)
+    prober.start()
+    threads = [threading.Thread(target=client) for _ in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    stop.set()
+    prober.join()
+    after = httpx.post(f"{base}/v1/plans", content=body, headers=headers, timeout=60)
+    ready = httpx.get(f"{base}/readyz", timeout=5).status_code
+    return {"answers": answers, "health": health, "after": after.status_code, "ready": ready}
+
+
+def report(result: dict, limit_ms: int) -> bool:
+    answers: list[Answer] = result["answers"]
+    ok = sorted(a.seconds for a in answers if a.status == 200)
+    refused = [a for a in answers if a.status != 200]
+    limit = limit_ms / 1000
+    checks = {
+        "every 200 within its deadline +25%": all(s <= 1.25 * limit for s in ok),
+        "every other answer an immediate 503 with an integer Retry-After": all(
+            a.status == 503 and a.seconds < 0.5 and (a.retry_after or "").isdigit() for a in refused),
+        "/healthz within 1 s throughout": max(result["health"], default=0) < 1.0,
+        "healthy after (a plan 200, /readyz 200)": result["after"] == 200 and result["ready"] == 200,
+    }
+    pct = lambda xs, q: xs[min(len(xs) - 1, int(q * len(xs)))] if xs else float("nan")  # noqa: E731
+    codes: dict[str, int] = {}
+    for a in refused:
+        codes[a.code or str(a.status)] = codes.get(a.code or str(a.status), 0) + 1
+    print(f"\n{len(answers)} concurrent plans, time_limit_ms {limit_ms}\n")
+    print("| answered | count | p50 s | p99 s | max s |")
+    print("|---|---|---|---|---|")
+    print(f"| 200 | {len(ok)} | {pct(ok, 0.5):.3f} | {pct(ok, 0.99):.3f} | {max(ok, default=float('nan')):.3f} |")
+    ref = sorted(a.seconds for a in refused)
+    print(f"| 503 ({', '.join(f'{k} {v}' for k, v in codes.items()) or 'none'}) | {len(refused)} | "
+          f"{pct(ref, 0.5):.3f} | {pct(ref, 0.99):.3f} | {max(ref, default=float('nan')):.3f} |")
+    print(f"\n/healthz: {len(result['health'])} probes, max {max(result['health'], default=0) * 1000:.0f} ms; "
+          f"Retry-After values: {sorted({a.retry_after for a in refused if a.retry_after})}")
+    for name, passed in checks.items():
+        print(f"- [{'x' if passed else ' '}] {name}")
+    return all(checks.values())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.overload")
+    parser.add_argument("--clients", type=int, default=16)
+    parser.add_argument("--time-limit-ms", type=int, default=1500)
+    parser.add_argument("--cargo", type=int, default=500)
+    parser.add_argument("--url", help="an already running service (default: start one)")
+    args = parser.parse_args(argv)
+    proc = None
+    base = args.url
+    if base is None:
+        port = _free_port()
+        proc = start_server(port)
+        base = f"http://127.0.0.1:{port}"
+    try:
+        result = run(base, args.clients, args.time_limit_ms, args.cargo)
+    finally:
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=90)
+    return 0 if report(result, args.time_limit_ms) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
