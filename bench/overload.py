@@ -4,14 +4,17 @@
     python -m bench.overload --clients 16 --time-limit-ms 1500
 
 Every 200 must arrive within its deadline (+25%), every other answer must be an
-immediate 503 with an integer Retry-After, /healthz must answer within 1 s throughout,
-and the service must plan normally afterwards. Prints one table and exits 1 if any of
-that fails.
+immediate 503 with an integer Retry-After (immediate: before half the time limit, i.e.
+it never waited for a plan), /healthz must answer within 1 s throughout, and the
+service must plan normally afterwards. The load comes from one asyncio client in this
+process (16 threads of synchronous clients on the same 2 cores cost the measurement
+half a second). Prints one table and exits 1 if any of that fails.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import os
 import socket
@@ -32,6 +35,7 @@ class Answer:
     seconds: float
     code: str | None
     retry_after: str | None
+    server_ms: float | None = None  # the plan's own elapsed_ms, from its arrival
 
 
 def _free_port() -> int:
@@ -57,7 +61,7 @@ def start_server(port: int, env: dict | None = None) -> subprocess.Popen:
     raise RuntimeError("the service did not become ready in 300 s")
 
 
-def run(base: str, clients: int, limit_ms: int, cargo: int) -> dict:
+def run(base: str, n_clients: int, limit_ms: int, cargo: int) -> dict:
     body = json.dumps(warehouse_request(cargo, 1, levels=4, aisles=20, slots=40,
                                         solver={"time_limit_ms": limit_ms, "seed": 1})).encode()
     headers = {"content-type": "application/json"}
@@ -65,11 +69,19 @@ def run(base: str, clients: int, limit_ms: int, cargo: int) -> dict:
     health: list[float] = []
     stop = threading.Event()
 
-    def client() -> None:
-        t = time.perf_counter()
-        r = httpx.post(f"{base}/v1/plans", content=body, headers=headers, timeout=60)
-        code = r.json().get("error", {}).get("code") if r.status_code != 200 else None
-        answers.append(Answer(r.status_code, time.perf_counter() - t, code, r.headers.get("retry-after")))
+    async def clients_at_once() -> None:
+        limits = httpx.Limits(max_connections=n_clients + 4)
+        async with httpx.AsyncClient(timeout=60, limits=limits) as http:
+            async def one() -> None:
+                t = time.perf_counter()
+                r = await http.post(f"{base}/v1/plans", content=body, headers=headers)
+                seconds = time.perf_counter() - t
+                answer = r.json()
+                code = answer.get("error", {}).get("code") if r.status_code != 200 else None
+                server = answer["solver"]["elapsed_ms"] if r.status_code == 200 else None
+                answers.append(Answer(r.status_code, seconds, code, r.headers.get("retry-after"), server))
+
+            await asyncio.gather(*(one() for _ in range(n_clients)))
 
     def probe() -> None:
         while not stop.is_set():
@@ -83,16 +95,12 @@ def run(base: str, clients: int, limit_ms: int, cargo: int) -> dict:
 
     prober = threading.Thread(target=probe)
     prober.start()
-    threads = [threading.Thread(target=client) for _ in range(clients)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    asyncio.run(clients_at_once())
     stop.set()
     prober.join()
     after = httpx.post(f"{base}/v1/plans", content=body, headers=headers, timeout=60)
     ready = httpx.get(f"{base}/readyz", timeout=5).status_code
-    return {"answers": answers, "health": health, "after": after.status_code, "ready": ready}
+    return {"answers": answers, "health": health, "after": after.status_code, "ready": ready, "sent": n_clients}
 
 
 def report(result: dict, limit_ms: int) -> bool:
@@ -100,10 +108,13 @@ def report(result: dict, limit_ms: int) -> bool:
     ok = sorted(a.seconds for a in answers if a.status == 200)
     refused = [a for a in answers if a.status != 200]
     limit = limit_ms / 1000
+    if len(answers) != result["sent"]:
+        print(f"only {len(answers)} of {result['sent']} requests were answered")
+        return False
     checks = {
         "every 200 within its deadline +25%": all(s <= 1.25 * limit for s in ok),
         "every other answer an immediate 503 with an integer Retry-After": all(
-            a.status == 503 and a.seconds < 0.5 and (a.retry_after or "").isdigit() for a in refused),
+            a.status == 503 and a.seconds < 0.5 * limit and (a.retry_after or "").isdigit() for a in refused),
         "/healthz within 1 s throughout": max(result["health"], default=0) < 1.0,
         "healthy after (a plan 200, /readyz 200)": result["after"] == 200 and result["ready"] == 200,
     }
@@ -118,7 +129,8 @@ def report(result: dict, limit_ms: int) -> bool:
     ref = sorted(a.seconds for a in refused)
     print(f"| 503 ({', '.join(f'{k} {v}' for k, v in codes.items()) or 'none'}) | {len(refused)} | "
           f"{pct(ref, 0.5):.3f} | {pct(ref, 0.99):.3f} | {max(ref, default=float('nan')):.3f} |")
-    print(f"\n/healthz: {len(result['health'])} probes, max {max(result['health'], default=0) * 1000:.0f} ms; "
+    print(f"\nserver-side elapsed_ms of the 200s: {sorted(a.server_ms for a in answers if a.status == 200)}")
+    print(f"/healthz: {len(result['health'])} probes, max {max(result['health'], default=0) * 1000:.0f} ms; "
           f"Retry-After values: {sorted({a.retry_after for a in refused if a.retry_after})}")
     for name, passed in checks.items():
         print(f"- [{'x' if passed else ' '}] {name}")

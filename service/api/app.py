@@ -5,18 +5,40 @@ from __future__ import annotations
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
+from pydantic import BaseModel
 
 import service
 from service.api import errors
 from service.api.limits import Arrival, BodySizeLimit
 from service.api.routes import health, models, plans
 from service.config import Settings, get_settings
+from service.domain.schemas import PlanRequest
 from service.runtime import Service
 
 
 def _operation_id(route: APIRoute) -> str:
     return f"{route.tags[0]}-{route.name}"
+
+
+def _with_request_schemas(app: FastAPI, models: list[type[BaseModel]]):
+    """The app's OpenAPI document, with schemas of bodies that routes read themselves
+    (their operations refer to them by $ref, so generated clients still type them)."""
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            spec = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            schemas = spec.setdefault("components", {}).setdefault("schemas", {})
+            for model in models:
+                schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+                for name, sub in schema.pop("$defs", {}).items():
+                    schemas.setdefault(name, sub)
+                schemas.setdefault(model.__name__, schema)
+            app.openapi_schema = spec
+        return app.openapi_schema
+
+    return openapi
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -42,4 +64,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Arrival)  # outermost: added last
     for r in (plans.router, models.router, health.router):
         app.include_router(r)
+    app.openapi = _with_request_schemas(app, [PlanRequest])
     return app

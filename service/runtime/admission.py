@@ -30,18 +30,23 @@ class Ticket:
 
 
 class Admission:
-    """Thread-safe gate in front of the planning pool."""
+    """Thread-safe gate in front of the planning pool.
 
-    def __init__(self, workers: int, max_queue: int, history: int = 32):
+    A plan that must queue is admitted only if it is expected to start with at least
+    ``min_share`` of its time limit left: a plan started with a sliver of its budget
+    would be answered late or poorly, and the client is better told at once."""
+
+    def __init__(self, workers: int, max_queue: int, history: int = 32, min_share: float = 0.5):
         if workers < 1 or max_queue < 0:
             raise ValueError(f"need workers >= 1 and max_queue >= 0, got {workers}, {max_queue}")
         self.workers = workers
         self.capacity = workers + max_queue
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._tickets: dict[int, Ticket] = {}
         self._next = 0
         self._recent: deque[float] = deque(maxlen=history)  # seconds from start to finish
         self._open = True
+        self.min_share = min_share
 
     @property
     def in_flight(self) -> int:
@@ -51,16 +56,8 @@ class Admission:
     def queued(self) -> int:
         return sum(1 for t in list(self._tickets.values()) if t.started is None)
 
-    def admit(self, arrival: float, deadline: float) -> Ticket:
-        """A ticket for a plan arriving at ``arrival`` that must be done by ``deadline``.
-
-        Raises
-        ------
-        Overloaded
-            ``shutting_down`` once :meth:`close` was called; ``overloaded`` when every
-            slot and queue place is taken, or when the plans ahead would keep this one
-            waiting past its deadline.
-        """
+    def check_room(self) -> None:
+        """Refuse at once, before a request is even read, when no place is free."""
         with self._lock:
             now = time.perf_counter()
             if not self._open:
@@ -69,17 +66,41 @@ class Admission:
                 raise Overloaded(
                     "overloaded", f"all {self.capacity} planning places are taken", self._retry_after(now)
                 )
-            start = self._start_time(now)
-            queued = start > now
-            if queued and start >= deadline:
-                raise Overloaded(
-                    "overloaded", f"the plans ahead would keep this one waiting {start - now:.2f} s, past its "
-                    "time limit", self._retry_after(now),
-                )
+
+    def admit(self, arrival: float, deadline: float) -> Ticket:
+        """A ticket for a plan arriving at ``arrival`` that must be done by ``deadline``.
+
+        Raises
+        ------
+        Overloaded
+            ``shutting_down`` once :meth:`close` was called; ``overloaded`` when every
+            slot and queue place is taken, or when the plans ahead would leave this one
+            less than ``min_share`` of its time limit.
+        """
+        with self._lock:
+            queued = self._decide(arrival, deadline)
             self._next += 1
             ticket = Ticket(arrival, deadline, queued=queued, id=self._next)
             self._tickets[ticket.id] = ticket
             return ticket
+
+    def precheck(self, arrival: float, deadline: float) -> None:
+        """Would :meth:`admit` refuse this plan now? Raises as it would, admits nothing."""
+        with self._lock:
+            self._decide(arrival, deadline)
+
+    def _decide(self, arrival: float, deadline: float) -> bool:
+        """Raise Overloaded, or say whether the plan will have to queue."""
+        now = time.perf_counter()
+        self.check_room()
+        queued = len(self._tickets) >= self.workers  # no worker is free: it waits
+        start = self._start_time(now)
+        if queued and start > deadline - self.min_share * (deadline - arrival):
+            raise Overloaded(
+                "overloaded", f"the plans ahead would keep this one waiting {start - now:.2f} s, leaving it "
+                f"less than {self.min_share:.0%} of its time limit", self._retry_after(now),
+            )
+        return queued
 
     def start(self, ticket: Ticket) -> None:
         with self._lock:

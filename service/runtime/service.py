@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -20,6 +21,21 @@ from service.store import ModelStore
 
 log = logging.getLogger("service")
 
+# Planning threads run a little below the thread that serves HTTP: on a machine whose
+# cores the plans fill, /healthz, admission and refusals still answer at once.
+_PLAN_NICENESS = 5
+
+
+def _lower_priority() -> None:
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), _PLAN_NICENESS)
+    except (AttributeError, OSError):  # not Linux, or not permitted: plan at normal priority
+        pass
+
+
+def _planning_pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(workers, thread_name_prefix="plan", initializer=_lower_priority)
+
 class Service:
     """One instance of the service. Routes reach it through ``service.api.deps``."""
 
@@ -28,7 +44,7 @@ class Service:
         self.metrics = Metrics()
         self.store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
         self.planner = Planner(settings, self.store)
-        self.pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="plan")
+        self.pool = _planning_pool(settings.workers)
         self.admission = Admission(settings.workers, settings.max_queue)
         self._warm = threading.Event()
         self._draining = threading.Event()
@@ -40,7 +56,7 @@ class Service:
         """Load the store now and warm the kernels in the background. A stopped service
         starts again with a fresh pool and queue (an app's lifespan may run twice)."""
         if self._stopped:
-            self.pool = ThreadPoolExecutor(self.settings.workers, thread_name_prefix="plan")
+            self.pool = _planning_pool(self.settings.workers)
             self.admission = Admission(self.settings.workers, self.settings.max_queue)
             self._draining.clear()
             self._stopped = False
@@ -111,6 +127,19 @@ class Service:
         return ready, body
 
     # ---------------------------------------------------------------- planning
+
+    def check_room(self, arrival: float, time_limit_ms: int | None = None) -> None:
+        """Refuse at once (Overloaded) what admission would refuse, before the request is
+        parsed: when every place is taken, or, given the request's time limit, when the
+        plans ahead would leave it too little of it."""
+        try:
+            if time_limit_ms is None:
+                self.admission.check_room()
+            else:
+                self.admission.precheck(arrival, arrival + time_limit_ms / 1000.0)
+        except Overloaded as exc:
+            self.metrics.rejections.labels(exc.code).inc()
+            raise
 
     async def plan(self, request: PlanRequest, arrival: float | None = None) -> PlanResponse:
         """Admit, queue and plan on the thread pool, so the event loop keeps serving.

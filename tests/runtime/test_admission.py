@@ -31,8 +31,10 @@ def test_refuses_a_plan_that_would_wait_past_its_deadline():
         gate.start(gate.admit(now, now + 2.0))
     with pytest.raises(Overloaded) as err:
         gate.admit(now, now + 1.0)
-    assert "past its time limit" in err.value.message and err.value.retry_after == 2
-    assert gate.admit(now, now + 5.0).started is None and gate.queued == 1
+    assert "less than 50% of its time limit" in err.value.message and err.value.retry_after == 2
+    with pytest.raises(Overloaded):
+        gate.admit(now, now + 3.0)  # would start with 1 s of its 3 left
+    assert gate.admit(now, now + 5.0).queued and gate.queued == 1
 
 
 def test_recent_service_times_shorten_the_prediction():
