@@ -131,7 +131,7 @@ def test_reload_adds_a_version_while_a_plan_is_in_flight(tmp_path):
     with _client(tmp_path) as c:
         body = tiny_request(heuristic="neural")
         body["solver"].pop("iterations")
-        body["solver"]["time_limit_ms"] = 1500
+        body["solver"].update(time_limit_ms=1500, stop_when_converged=False)
         result = {}
         t = threading.Thread(target=lambda: result.update(r=c.post("/v1/plans", json=body)))
         t.start()

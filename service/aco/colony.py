@@ -11,9 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.aco.construct import construct_tours
+from service.aco.construct import construct_tours, nearest_neighbour
 from service.aco.local_search import iterated_local_search, local_search, tour_cost
-from service.aco.stop import StoppingCriterion
+from service.aco.stop import StoppingCriterion, progress
+
+# Kicks run in chunks of this many, with a look at the clock between: one iteration of
+# n kicks takes 100 ms and more on 1,000 stops, longer than a small time limit.
+_KICK_CHUNK = 64
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,7 @@ class Result:
     runtime: float
     history: list[float] = field(default_factory=list)  # best cost after each iteration
     exact: bool = False  # solved by enumeration (three stops or fewer): provably optimal
+    phase: str = "colony"  # how far the search got: "greedy", "descent" or "colony"
 
 
 def candidate_lists(score: np.ndarray, k: int, largest: bool) -> np.ndarray:
@@ -158,27 +163,39 @@ def solve(
     ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
+    out_of_time = lambda: progress(stop) >= 1.0  # noqa: E731 - between steps of one iteration
 
+    # Anytime: a valid tour at once (nearest neighbour), then its descent, then the colony.
+    best_tour = nearest_neighbour(cost, ls.cand if ls is not None else cand)
+    best_cost, phase = float(tour_cost(best_tour, cost)), "greedy"
+    if ls is not None and not out_of_time():
+        best_cost, phase = ls.descend(best_tour), "descent"
     tau = np.ones((n, n))
     tau_max = tau_min = 1.0
-    best_tour, best_cost = np.arange(n, dtype=np.int32), np.inf
     history: list[float] = []
     stale = iteration = 0
     exponent = params.p_best ** (1.0 / n)
-    while True:
+    while not out_of_time():
         iteration += 1
+        phase = "colony"
         # Eq. 2: ants build tours on tau * eta^beta.
         tours = construct_tours(tau, eta_b, cand, params.n_ants, int(rng.integers(2**31)))
         costs = cost[tours, np.roll(tours, -1, axis=1)].sum(axis=1)
         if ls is not None:
             for a in np.argsort(costs)[: params.ls_ants]:
+                if out_of_time():
+                    break
                 costs[a] = ls.descend(tours[a])
         it_best = int(np.argmin(costs))
         it_tour, it_cost = tours[it_best], float(costs[it_best])
         if ls is not None and kicks > 0:
             if params.kick_best and iteration % params.kick_best == 0 and best_cost < it_cost:
                 it_tour, it_cost = best_tour.copy(), best_cost
-            it_cost = ls.kick(it_tour, kicks, params.max_segment, int(rng.integers(2**31)))
+            for done in range(0, kicks, _KICK_CHUNK):
+                if out_of_time():
+                    break
+                it_cost = ls.kick(it_tour, min(_KICK_CHUNK, kicks - done), params.max_segment,
+                                  int(rng.integers(2**31)))
         if it_cost < best_cost - 1e-12:
             best_tour, best_cost, stale = it_tour.copy(), it_cost, 0
         else:
@@ -210,6 +227,7 @@ def solve(
         iterations=iteration,
         runtime=time.perf_counter() - start,
         history=history,
+        phase=phase,
     )
 
 

@@ -71,3 +71,32 @@ def construct_tours(tau, eta_b, cand, n_ants, seed):  # pragma: no cover - compi
             visited[nxt] = True
             cur = nxt
     return tours
+
+
+@nb.njit(cache=True, nogil=True)
+def nearest_neighbour(cost, cand):  # pragma: no cover - compiled
+    """The greedy tour from the depot: always to the cheapest unvisited stop of the
+    current stop's candidate list, else of all. (n,) int32; O(n k) plus the fallbacks."""
+    n = cost.shape[0]
+    tour = np.empty(n, np.int32)
+    visited = np.zeros(n, np.bool_)
+    tour[0] = 0
+    visited[0] = True
+    cur = 0
+    for step in range(1, n):
+        nxt = -1
+        best = np.inf
+        for r in range(cand.shape[1]):
+            c = cand[cur, r]
+            if not visited[c] and cost[cur, c] < best:
+                best = cost[cur, c]
+                nxt = c
+        if nxt < 0:
+            for j in range(n):
+                if not visited[j] and (nxt < 0 or cost[cur, j] < best):
+                    best = cost[cur, j]
+                    nxt = j
+        tour[step] = nxt
+        visited[nxt] = True
+        cur = nxt
+    return tour

@@ -21,7 +21,7 @@ def progress(stop: StoppingCriterion) -> float:
 
 
 class MaxIterations:
-    """Stop after ``max_iterations`` colony iterations."""
+    """Stop after exactly ``max_iterations`` colony iterations."""
 
     def __init__(self, max_iterations: int):
         if max_iterations < 1:
@@ -31,7 +31,7 @@ class MaxIterations:
 
     def __call__(self, best_cost: float) -> bool:
         self._done += 1
-        return self._done > self.max_iterations
+        return self._done >= self.max_iterations
 
     def progress(self) -> float:
         return self._done / self.max_iterations
@@ -64,6 +64,40 @@ class MaxRuntime:
         round_time, self._last = now - self._last, now
         left = self.seconds - (now - self.start)
         return left <= 0 or left < 0.5 * round_time
+
+
+class NoImprovement:
+    """Stop once the best cost has not improved for ``iterations`` iterations *and* for
+    ``share`` of the time spent so far (PyVRP's ``NoImprovement``, with a clock).
+
+    The second condition scales the patience with the instance: a search that found its
+    last improvement at 40 ms stops at 80 ms (share 0.5), one still improving at 1 s goes
+    on. ``min_seconds`` keeps tiny instances from stopping on their first few rounds.
+    """
+
+    def __init__(self, iterations: int, share: float, start: float | None = None, min_seconds: float = 0.0):
+        if iterations < 1 or not 0.0 <= share:
+            raise ValueError(f"need iterations >= 1 and share >= 0, got {iterations}, {share}")
+        self.iterations = iterations
+        self.share = share
+        self.min_seconds = min_seconds
+        self.start = time.perf_counter() if start is None else start
+        self._best = float("inf")
+        self._since = 0
+        self._improved_at = self.start
+        self.converged = False
+
+    def __call__(self, best_cost: float) -> bool:
+        now = time.perf_counter()
+        if self._best == float("inf") or best_cost < self._best - 1e-12 * max(1.0, abs(self._best)):
+            self._best, self._since, self._improved_at = best_cost, 0, now
+            self.converged = False
+            return False
+        self._since += 1
+        spent = now - self.start
+        self.converged = (self._since >= self.iterations and now - self._improved_at >= self.share * spent
+                          and spent >= self.min_seconds)
+        return self.converged
 
 
 class MultipleCriteria:

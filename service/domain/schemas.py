@@ -121,6 +121,10 @@ class SolverOptions(_Strict):
     time_limit_ms: int | None = Field(None, ge=1)
     seed: int | None = Field(None, ge=0, le=2**32 - 1)
     local_search: bool = True
+    stop_when_converged: bool = Field(
+        True, description="Stop once the best plan has stopped improving (stopped_by 'converged'); false "
+        "searches until the time limit. A request bounded by iterations alone always runs them all."
+    )
 
 
 class PlanRequest(_Strict):
@@ -223,10 +227,12 @@ class SolverReport(BaseModel):
     seed: int
     local_search: bool
     time_limit_ms: int | None
-    stopped_by: Literal["time_limit", "iterations", "exact"] = Field(
-        description="what ended the search: the time limit, the iteration cap, or nothing "
-        "(exact: three stops or fewer are enumerated, the tour is optimal)"
+    stopped_by: Literal["time_limit", "iterations", "converged", "exact"] = Field(
+        description="what ended the search: the time limit, the iteration cap, convergence (the best "
+        "plan stopped improving), or nothing (exact: three stops or fewer are enumerated, the tour is optimal)"
     )
+    warnings: list[str] = Field(default_factory=list, description="What the time limit cut short, e.g. a "
+                                "plan that is only the greedy tour because the limit left no room to search")
 
 
 class PlanResponse(BaseModel):

@@ -13,7 +13,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, Result, solve
+from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement, Result, solve
 from service.aco.fleet import FleetParams, solve_fleet
 from service.config import Settings
 from service.domain import cost as cm
@@ -25,8 +25,12 @@ from service.planning.report import PlannedRoute, report
 
 log = logging.getLogger("service.planner")
 
-# Share of the time limit the colony may use; the rest pays for the report.
+# Share of the time limit the colony may use; the rest, and the report's own estimate
+# below, pay for the report.
 _SOLVE_SHARE = 0.97
+# Writing the report costs about this much per stop (per leg): a graph leg carries some
+# 25 edge records (measured: 12 ms for 100 stops, 120 ms for 500); a metric leg one.
+_REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
 # Fleets also re-route their legs after the search, until this share of the limit.
 _FLEET_SOLVE_SHARE = 0.9
 _FLEET_REROUTE_SHARE = 0.95
@@ -84,10 +88,20 @@ class Planner:
             eta[: problem.n, : problem.n] = model.heuristic(problem.stops())
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
 
+        fleet_plan = request.agvs is not None
+        converging = opts.stop_when_converged and (opts.time_limit_ms is not None or opts.iterations is None)
+
+        reserve = min(0.3 * budget, _REPORT_S_PER_STOP[problem.graph is not None] * problem.n)
+
         def stop(share: float) -> MultipleCriteria:
-            criteria = [MaxRuntime(budget * share, start=start)]
+            criteria: list = [MaxRuntime(budget * share - reserve, start=start)]
             if opts.iterations is not None:
                 criteria.append(MaxIterations(opts.iterations))
+            if converging:
+                s = self.settings
+                k, f = ((s.fleet_converge_iterations, s.fleet_converge_share) if fleet_plan
+                        else (s.converge_iterations, s.converge_share))
+                criteria.append(NoImprovement(k, f, start=start))
             return MultipleCriteria(criteria)
 
         def schedule(criteria: MultipleCriteria):
@@ -98,17 +112,27 @@ class Planner:
             return criteria.progress
 
         beta = model.beta if model is not None else None
-        if request.agvs is None:
+        built = time.perf_counter()
+        warnings = []
+        if built - start > budget:
+            warnings.append(f"building the stop-to-stop costs took {1000 * (built - start):.0f} ms, more than "
+                            f"the time limit of {1000 * budget:.0f} ms: the plan is the first valid one")
+        if not fleet_plan:
             params = self._params(request, problem.n, beta)
-            result = solve(problem.cost, eta, params, stop(_SOLVE_SHARE), seed=seed)
+            criteria = stop(_SOLVE_SHARE)
+            result = solve(problem.cost, eta, params, criteria, seed=seed)
             routes = [PlannedRoute(agv=0, places=[*result.tour.tolist(), 0])]
             unassigned: list[Unassigned] = []
-            iterations, ants, stopped = result.iterations, params.n_ants, _stopped_by(result, opts.iterations)
+            iterations, ants = result.iterations, params.n_ants
+            stopped = _stopped_by(result, opts.iterations, criteria)
+            if result.phase != "colony" and not result.exact:
+                what = "the greedy tour" if result.phase == "greedy" else "the greedy tour after local search"
+                warnings.append(f"the time limit left no room for the colony: the plan is {what}")
         else:
             criteria = stop(_FLEET_SOLVE_SHARE)
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
                 problem, request, eta, beta, criteria, schedule(criteria), seed,
-                deadline=start + budget * _FLEET_REROUTE_SHARE,
+                deadline=start + budget * _FLEET_REROUTE_SHARE - reserve,
             )
 
         planned, totals = report(problem, request, routes, unassigned)
@@ -128,6 +152,7 @@ class Planner:
                 local_search=opts.local_search,
                 time_limit_ms=limit_ms,
                 stopped_by=stopped,
+                warnings=warnings,
             ),
         )
         log.info("planned %d stops on %d routes in %.1f ms, cost %.4f",
@@ -159,8 +184,7 @@ class Planner:
         ]
         order = {c.id: k for k, c in enumerate(request.cargo)}
         unassigned.sort(key=lambda u: order[u.id])
-        stopped = "iterations" if o.iterations is not None and result.iterations >= o.iterations else "time_limit"
-        return routes, unassigned, result.iterations, params.n_ants, stopped
+        return routes, unassigned, result.iterations, params.n_ants, _stopped_by(None, o.iterations, stop, result.iterations)
 
     def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
         o = request.solver
@@ -209,10 +233,16 @@ def check_limits(settings: Settings, request: PlanRequest) -> None:
             raise InvalidRequest("out_of_range", f"{value} exceeds the limit {limit}", field)
 
 
-def _stopped_by(result: Result, iterations: int | None) -> Literal["time_limit", "iterations", "exact"]:
-    if result.exact:
+def _stopped_by(result: Result | None, iterations: int | None, criteria: MultipleCriteria,
+                done: int | None = None) -> Literal["time_limit", "iterations", "converged", "exact"]:
+    if result is not None and result.exact:
         return "exact"
-    return "iterations" if iterations is not None and result.iterations >= iterations else "time_limit"
+    done = result.iterations if result is not None else done
+    if iterations is not None and done >= iterations:
+        return "iterations"
+    if any(isinstance(c, NoImprovement) and c.converged for c in criteria.criteria):
+        return "converged"
+    return "time_limit"
 
 
 __all__ = ["DEPOT", "Planner"]

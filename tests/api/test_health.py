@@ -48,7 +48,7 @@ def test_planning_does_not_block_the_event_loop(client):
     import time
 
     body = tiny_request()
-    body["solver"] = {"time_limit_ms": 1500, "seed": 1}
+    body["solver"] = {"time_limit_ms": 1500, "seed": 1, "stop_when_converged": False}
     done = threading.Event()
     t = threading.Thread(target=lambda: (client.post("/v1/plans", json=body), done.set()))
     t.start()

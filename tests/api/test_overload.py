@@ -15,7 +15,7 @@ from tests.conftest import tiny_request
 
 def _slow(ms: int = 1500) -> dict:
     body = tiny_request()
-    body["solver"] = {"time_limit_ms": ms, "seed": 1}
+    body["solver"] = {"time_limit_ms": ms, "seed": 1, "stop_when_converged": False}
     return body
 
 

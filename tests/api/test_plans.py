@@ -43,10 +43,13 @@ def test_seed_reproduces_the_plan(client, request_body):
 
 
 def test_the_report_says_what_stopped_the_search(client, request_body):
-    """Iteration cap, time limit, or nothing to search: two cargo are enumerated."""
+    """Iteration cap, convergence, time limit, or nothing to search: two cargo are enumerated."""
     assert client.post("/v1/plans", json=request_body).json()["solver"]["stopped_by"] == "iterations"
     timed = copy.deepcopy(request_body)
-    timed["solver"] = {"time_limit_ms": 50, "seed": 1}
+    timed["solver"] = {"time_limit_ms": 1000, "seed": 1}
+    body = client.post("/v1/plans", json=timed).json()
+    assert body["solver"]["stopped_by"] == "converged" and body["solver"]["elapsed_ms"] < 500
+    timed["solver"] = {"time_limit_ms": 50, "seed": 1, "stop_when_converged": False}
     assert client.post("/v1/plans", json=timed).json()["solver"]["stopped_by"] == "time_limit"
     small = copy.deepcopy(request_body)
     small["cargo"] = small["cargo"][:2]

@@ -39,7 +39,7 @@ def test_sigterm_finishes_running_plans_admits_none_and_exits_0(tmp_path):
             time.sleep(0.2)
         httpx.post(f"{base}/v1/plans", json=tiny_request(), timeout=30)  # load the kernels
         body = tiny_request()
-        body["solver"] = {"time_limit_ms": 2500, "seed": 1}
+        body["solver"] = {"time_limit_ms": 2500, "seed": 1, "stop_when_converged": False}
         results: list[httpx.Response] = []
         threads = [threading.Thread(target=lambda: results.append(httpx.post(f"{base}/v1/plans", json=body,
                                                                              timeout=30))) for _ in range(2)]

@@ -249,3 +249,28 @@ def test_matrix_without_agvs_is_a_single_route(client):
     r = client.post("/v1/plans", json=body)
     assert r.status_code == 200, r.text
     check_plan(body, r.json())
+
+
+# ------------------------------------------------------------------ time limits (single AGV too)
+
+
+def test_a_tiny_limit_answers_with_a_valid_plan_and_says_why(planner):
+    """5 ms for 1,000 stops: the matrices alone take longer; the answer is the greedy tour,
+    valid and recomputable, and the report says what the limit cut short."""
+    from service.instances import tsp_coords, tsp_request
+
+    body = tsp_request(tsp_coords(1000, 2), solver={"time_limit_ms": 5, "seed": 1})
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert resp["solver"]["iterations"] == 0 and resp["solver"]["warnings"]
+    assert any("greedy" in w for w in resp["solver"]["warnings"])
+
+
+def test_convergence_can_be_switched_off(planner):
+    body = tiny_request()
+    body["solver"] = {"time_limit_ms": 300, "seed": 1, "stop_when_converged": False}
+    resp = plan(planner, body)
+    assert resp["solver"]["stopped_by"] == "time_limit" and resp["solver"]["elapsed_ms"] >= 250
+    body["solver"]["stop_when_converged"] = True
+    resp = plan(planner, body)
+    assert resp["solver"]["stopped_by"] == "converged" and resp["solver"]["elapsed_ms"] < 250

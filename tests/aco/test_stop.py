@@ -1,0 +1,31 @@
+"""Stopping criteria: the iteration cap is exact, convergence needs patience in both senses."""
+
+from __future__ import annotations
+
+import time
+
+from service.aco import MaxIterations, MultipleCriteria, NoImprovement
+from service.aco.stop import MaxRuntime, progress
+
+
+def test_max_iterations_stops_after_exactly_that_many():
+    stop = MaxIterations(3)
+    assert [stop(1.0) for _ in range(3)] == [False, False, True]
+    assert progress(stop) == 1.0
+
+
+def test_no_improvement_needs_both_iterations_and_a_share_of_the_time():
+    """Five rounds without a better cost are not enough while the last improvement is
+    recent relative to the time spent; once it is old enough, it stops."""
+    stop = NoImprovement(5, 0.5, start=time.perf_counter() - 10.0)  # 10 s spent already
+    assert not stop(10.0)  # improves (the first cost) now
+    assert not any(stop(10.0) for _ in range(5))  # 5 stale rounds, but improved just now
+    stop._improved_at -= 6.0  # as if the last improvement were 6 s ago: over half the time spent
+    assert stop(10.0) and stop.converged
+    assert not stop(9.0) and not stop.converged  # a better cost resets it
+
+
+def test_multiple_criteria_report_the_largest_progress():
+    stop = MultipleCriteria([MaxIterations(4), MaxRuntime(1000.0), NoImprovement(2, 0.1)])
+    stop(1.0)
+    assert 0.25 <= progress(stop) < 0.26
