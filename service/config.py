@@ -37,8 +37,8 @@ class Settings(BaseSettings):
     candidates: int = Field(12, ge=2, description="Candidate-list size per stop")
     # Convergence stop (tuned on generated warehouses and TSP, bench/RESULTS.md): no better
     # plan for this many iterations and for this share of the time spent so far.
-    converge_iterations: int = Field(5, ge=1)
-    converge_share: float = Field(0.3, gt=0, lt=1)
+    converge_iterations: int = Field(6, ge=1)
+    converge_share: float = Field(0.35, gt=0, lt=1)
     fleet_converge_iterations: int = Field(10, ge=1)
     fleet_converge_share: float = Field(0.5, gt=0, lt=1)
 

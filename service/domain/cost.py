@@ -46,9 +46,19 @@ def handling(
 ) -> np.ndarray:
     """1 / H_ij of Eq. 7 for every pair: (d_ij + alpha*size_ij + beta*wt_ij) / (gamma * sc_ij).
 
-    ``size``, ``weight``, ``special`` are per stop (n,); distance is (n, n).
+    ``size``, ``weight``, ``special`` are per stop (n,); distance is (n, n). Terms that
+    vanish (alpha or beta 0, every special 1) are skipped: on 1,000 stops each costs ms.
     """
-    return pair_handling(distance, pair_means(size), pair_means(weight), pair_means(special), alpha, beta, gamma)
+    out = distance.copy()
+    if alpha and size.any():
+        out += alpha * pair_means(size)
+    if beta and weight.any():
+        out += beta * pair_means(weight)
+    if (special != 1.0).any():
+        out /= gamma * pair_means(special)
+    elif gamma != 1.0:
+        out /= gamma
+    return out
 
 
 def met_traffic(own_traffic: np.ndarray, others: np.ndarray, kappa: float) -> np.ndarray:

@@ -146,16 +146,16 @@ class StopPaths:
 
 
 def shortest_paths(graph: WarehouseGraph, sources: np.ndarray) -> StopPaths:
-    """A Dijkstra from every source, then both figures accumulated down each path tree.
+    """A Dijkstra from every source on length + congestion, summing both figures along
+    each path tree as it grows (each node's sums follow its final predecessor).
 
     Compiled without the GIL, so a large warehouse's searches never stall the event loop
     or the other plans (scipy's csgraph held it for 150 ms at 500 sources)."""
     indptr = graph.weight.indptr.astype(np.int64)
     indices = graph.weight.indices.astype(np.int64)
-    weight, pred = _dijkstra_rows(indptr, indices, graph.weight.data.astype(np.float64),
-                                  np.asarray(sources, dtype=np.int64))
-    dist, con = _accumulate(weight, pred, indptr, indices, graph.arc_length, graph.arc_congestion)
-    return StopPaths(sources=sources, distance=dist, congestion=con, predecessors=pred.astype(np.int32))
+    dist, con, pred = _dijkstra_rows(indptr, indices, graph.weight.data.astype(np.float64),
+                                     graph.arc_length, graph.arc_congestion, np.asarray(sources, dtype=np.int64))
+    return StopPaths(sources=sources, distance=dist, congestion=con, predecessors=pred)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -164,40 +164,6 @@ def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
         if indices[a] == v:
             return a
     return -1
-
-
-@nb.njit(cache=True, nogil=True)
-def _accumulate(weight, pred, indptr, indices, arc_length, arc_congestion):  # pragma: no cover
-    """Sum arc length and congestion down each shortest-path tree.
-
-    Walks up from each node to the first one already summed, then back down, so every
-    node is summed once per source and zero-weight arcs need no special order.
-    """
-    S, N = weight.shape
-    dist = np.full((S, N), np.inf)
-    con = np.full((S, N), np.inf)
-    stack = np.empty(N, np.int64)
-    for s in range(S):
-        for v in range(N):
-            if not np.isfinite(weight[s, v]) or np.isfinite(dist[s, v]):
-                continue
-            top = 0
-            u = v
-            while pred[s, u] >= 0 and not np.isfinite(dist[s, u]):
-                stack[top] = u
-                top += 1
-                u = pred[s, u]
-            if not np.isfinite(dist[s, u]):  # u is the source itself
-                dist[s, u] = 0.0
-                con[s, u] = 0.0
-            while top > 0:
-                top -= 1
-                w = stack[top]
-                p = pred[s, w]
-                a = _arc(indptr, indices, p, w)
-                dist[s, w] = dist[s, p] + arc_length[a]
-                con[s, w] = con[s, p] + arc_congestion[a]
-    return dist, con
 
 
 def tree_edges(graph: WarehouseGraph, paths: StopPaths) -> np.ndarray:
@@ -231,13 +197,22 @@ def cheapest_path(graph: WarehouseGraph, arc_weight: np.ndarray, source: int, ta
 
 
 @nb.njit(cache=True, nogil=True)
-def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v):  # pragma: no cover
+def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v,
+              arc_a, arc_b, sum_a, sum_b):  # pragma: no cover
     """Dijkstra from ``source`` into the row arrays ``dist`` (inf) and ``pred`` (-1), with
-    a binary heap; stops once ``target`` (-1: none) is settled or costs reach ``limit``."""
+    a binary heap; stops once ``target`` (-1: none) is settled or costs reach ``limit``.
+
+    Where ``sum_a`` / ``sum_b`` are rows (not empty), they receive the sums of the per-arc
+    figures ``arc_a`` / ``arc_b`` along each node's path: set with its predecessor, from
+    the predecessor's settled sums, so they are exact for the final tree."""
     size = 1
     heap_d[0] = 0.0
     heap_v[0] = source
     dist[source] = 0.0
+    summing = sum_a.shape[0] > 0
+    if summing:
+        sum_a[source] = 0.0
+        sum_b[source] = 0.0
     while size > 0:
         d = heap_d[0]
         u = heap_v[0]
@@ -266,6 +241,9 @@ def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, hea
             if nd < dist[v]:
                 dist[v] = nd
                 pred[v] = u
+                if summing:
+                    sum_a[v] = sum_a[u] + arc_a[a]
+                    sum_b[v] = sum_b[u] + arc_b[a]
                 j = size  # push and sift up
                 size += 1
                 heap_d[j] = nd
@@ -280,16 +258,26 @@ def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, hea
 
 
 @nb.njit(cache=True, nogil=True)
-def _dijkstra_rows(indptr, indices, w, sources):  # pragma: no cover
-    """(S, N) distances and predecessors, one full search per source."""
+def _dijkstra_rows(indptr, indices, w, arc_length, arc_congestion, sources):  # pragma: no cover
+    """(S, N) length and congestion along each source's shortest-path tree, and the
+    tree's predecessors (int32, -1 where none)."""
     n = indptr.shape[0] - 1
-    dist = np.full((sources.shape[0], n), np.inf)
-    pred = np.full((sources.shape[0], n), -1, np.int64)
+    s = sources.shape[0]
+    length = np.full((s, n), np.inf)
+    con = np.full((s, n), np.inf)
+    pred = np.full((s, n), -1, np.int32)
+    dist = np.empty(n)
+    row_pred = np.empty(n, np.int64)
     heap_d = np.empty(indices.shape[0] + 1)
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
-    for k in range(sources.shape[0]):
-        _dijkstra(indptr, indices, w, sources[k], -1, np.inf, dist[k], pred[k], heap_d, heap_v)
-    return dist, pred
+    for k in range(s):
+        dist[:] = np.inf
+        row_pred[:] = -1
+        _dijkstra(indptr, indices, w, sources[k], -1, np.inf, dist, row_pred, heap_d, heap_v,
+                  arc_length, arc_congestion, length[k], con[k])
+        for v in range(n):
+            pred[k, v] = row_pred[v]
+    return length, con, pred
 
 
 @nb.njit(cache=True, nogil=True)
@@ -299,7 +287,8 @@ def _dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
     pred = np.full(n, -1, np.int64)
     heap_d = np.empty(indices.shape[0] + 1)
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
-    _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v)
+    none = np.zeros(0)
+    _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v, none, none, none, none)
     if not dist[target] < limit:
         return np.zeros(0, np.int64)
     k = 1

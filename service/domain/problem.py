@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
@@ -180,9 +181,7 @@ def build_problem(request: PlanRequest) -> Problem:
         distance, congestion = _given_matrix(request, n)
     else:
         pts = np.vstack([xyz] + [np.asarray(p, float)[None] for p in places.extra])
-        diff = pts[:, None, :] - pts[None, :, :]
-        distance = cm.manhattan_length(pts[:, None, :], pts[None, :, :]) if metric == "manhattan" else (
-            np.sqrt((diff**2).sum(-1)))
+        distance = cdist(pts, pts, "cityblock" if metric == "manhattan" else "euclidean")  # Eq. 8 / euclidean
         congestion = np.zeros_like(distance)
 
     extra = len(places.extra)
