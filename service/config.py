@@ -42,6 +42,20 @@ class Settings(BaseSettings):
     fleet_converge_iterations: int = Field(10, ge=1)
     fleet_converge_share: float = Field(0.5, gt=0, lt=1)
 
+    # Plan jobs.
+    data_dir: Path = Field(Path("~/.local/share/nahaco"), description="Where the default job store lives")
+    job_store: str | None = Field(
+        None, description="sqlite:///PATH (default: jobs.sqlite3 in data_dir) or postgresql://... (several replicas)"
+    )
+    job_attempts: int = Field(3, ge=1, description="Starts a job gets before a restart fails it as interrupted")
+    job_progress_s: float = Field(0.5, gt=0, description="How often a running job publishes its best plan")
+    job_heartbeat_s: float = Field(2.0, gt=0, description="PostgreSQL: workers' heartbeat interval")
+    job_stalled_s: float = Field(10.0, gt=0, description="PostgreSQL: a worker silent this long has died; its "
+                                 "jobs are taken up by another")
+    webhook_secret: str | None = Field(None, description="Standard Webhooks secret for callbacks without their own")
+    webhook_max_seconds: float = Field(60.0, gt=0, description="How long a webhook is retried")
+    idempotency_ttl_s: float = Field(86_400.0, gt=0, description="How long Idempotency-Keys are kept (24 h)")
+
     # Execution.
     workers: int = Field(2, ge=1, description="Planning thread-pool size")
     max_queue: int | None = Field(
@@ -50,10 +64,14 @@ class Settings(BaseSettings):
     )
     warmup: bool = Field(True, description="Compile the kernels before /readyz turns 200")
 
-    @field_validator("model_store")
+    @field_validator("model_store", "data_dir")
     @classmethod
     def _expand(cls, v: Path) -> Path:
         return v.expanduser()
+
+    @property
+    def job_store_url(self) -> str:
+        return self.job_store or f"sqlite:///{self.data_dir / 'jobs.sqlite3'}"
 
     @model_validator(mode="after")
     def _queue(self) -> Settings:

@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import copy
+import os
+import tempfile
 import time
 from collections.abc import Iterator
 
 import pytest
 from fastapi.testclient import TestClient
 
-from service.api.app import create_app
-from service.config import Settings
+# Every app a test makes keeps its job store in a folder of this run, never in ~/.local.
+os.environ.setdefault("NAHACO_DATA_DIR", tempfile.mkdtemp(prefix="nahaco-tests-"))
+
+from service.api.app import create_app  # noqa: E402
+from service.config import Settings  # noqa: E402
 
 
 def tiny_warehouse() -> dict:
@@ -63,7 +68,7 @@ def request_body() -> dict:
 @pytest.fixture
 def settings(tmp_path) -> Settings:
     """Expert-only settings on an empty temporary store, no background warm-up."""
-    return Settings(model_store=tmp_path / "store", warmup=False)
+    return Settings(model_store=tmp_path / "store", warmup=False, data_dir=tmp_path / "data")
 
 
 @pytest.fixture

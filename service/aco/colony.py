@@ -7,6 +7,7 @@ knows nothing of warehouses or HTTP. Stop 0 is the depot and every tour starts t
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,6 +130,7 @@ def solve(
     params: ColonyParams,
     stop: StoppingCriterion,
     seed: int = 0,
+    observer: Callable[[int, float, np.ndarray], None] | None = None,
 ) -> Result:
     """Minimise the closed-tour cost with the colony.
 
@@ -144,6 +146,9 @@ def solve(
         Asked after every iteration; the best tour so far is returned when it says so.
     seed
         Seeds every random draw: the same seed and work budget give the same tour.
+    observer
+        Called after every iteration with (iteration, best cost, best tour); it must not
+        keep the tour (it changes).
 
     Returns
     -------
@@ -201,6 +206,8 @@ def solve(
         else:
             stale += 1
         history.append(best_cost)
+        if observer is not None:
+            observer(iteration, best_cost, best_tour)
         if stop(best_cost):
             break
 

@@ -105,6 +105,7 @@ def solve_fleet(
     stop: StoppingCriterion,
     seed: int = 0,
     schedule: Callable[[], float] | None = None,
+    observer: Callable[[int, float, Callable[[], tuple[list[list[int]], list[int]]]], None] | None = None,
 ) -> FleetResult:
     """Plan the customers of ``data`` over its vehicles.
 
@@ -124,6 +125,9 @@ def solve_fleet(
         Progress in [0, 1] that sets the annealing temperature and the switch from static
         costs to flows; default ``stop``'s own progress. Give an iteration count's progress
         to make a seeded plan independent of the machine's speed.
+    observer
+        Called after every iteration with (iteration, best cost, a function returning the
+        best plan's routes and unserved customers): the plan is read only when asked for.
     """
     schedule = schedule or (lambda: progress(stop))
     start = time.perf_counter()
@@ -186,6 +190,9 @@ def solve_fleet(
             local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
+        if observer is not None:
+            observer(iteration, float(plan_cost(best)), lambda: (
+                get_routes(full, best), [int(x) for x in custs if best.route[x] < 0]))
         if stop(float(plan_cost(best))):
             break
 

@@ -100,6 +100,20 @@ class NoImprovement:
         return self.converged
 
 
+class Cancelled:
+    """Stop as soon as ``event`` is set (a cancelled job); its progress is then 1, so the
+    colonies also stop between the steps of an iteration."""
+
+    def __init__(self, event):
+        self.event = event
+
+    def __call__(self, best_cost: float) -> bool:
+        return self.event.is_set()
+
+    def progress(self) -> float:
+        return 1.0 if self.event.is_set() else 0.0
+
+
 class MultipleCriteria:
     """Stop when any of the criteria says so."""
 

@@ -11,9 +11,11 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.domain.errors import (
+    Conflict,
     DeadlineExceeded,
     InvalidRequest,
     ModelUnavailable,
+    NotFound,
     Overloaded,
     ServiceError,
     TooLarge,
@@ -25,6 +27,8 @@ log = logging.getLogger("service.api")
 
 STATUS: dict[type[ServiceError], int] = {
     InvalidRequest: 422,
+    NotFound: 404,
+    Conflict: 409,
     TooLarge: 413,
     ModelUnavailable: 503,
     Overloaded: 503,
@@ -36,6 +40,7 @@ _DESCRIPTIONS = {
     401: "A valid 'Authorization: Bearer <token>' header is required",
     403: "Disabled by configuration",
     404: "Not found",
+    409: "A request with this Idempotency-Key is still being served: retry later",
     413: "Over a size limit (body bytes, cargo, nodes, edges, AGVs); `error.field` names which",
     422: "Invalid request; `error.field` names the offending field",
     500: "Unexpected failure",

@@ -59,5 +59,13 @@ class Overloaded(ServiceError):
         return envelope(self.code, self.message, None, retry_after=self.retry_after)
 
 
+class Conflict(ServiceError):
+    """The request conflicts with one in progress (an Idempotency-Key still being served)."""
+
+
+class NotFound(ServiceError):
+    """No such resource (a plan job id)."""
+
+
 class DeadlineExceeded(ServiceError):
     """The request's time limit ran out before its plan could start."""

@@ -227,9 +227,10 @@ class SolverReport(BaseModel):
     seed: int
     local_search: bool
     time_limit_ms: int | None
-    stopped_by: Literal["time_limit", "iterations", "converged", "exact"] = Field(
+    stopped_by: Literal["time_limit", "iterations", "converged", "exact", "cancelled", "running"] = Field(
         description="what ended the search: the time limit, the iteration cap, convergence (the best "
-        "plan stopped improving), or nothing (exact: three stops or fewer are enumerated, the tour is optimal)"
+        "plan stopped improving), a cancelled job, or nothing (exact: three stops or fewer are enumerated, "
+        "the tour is optimal); 'running' on the best plan so far of a job still searching"
     )
     warnings: list[str] = Field(default_factory=list, description="What the time limit cut short, e.g. a "
                                 "plan that is only the greedy tour because the limit left no room to search")
@@ -266,3 +267,53 @@ class ErrorResponse(BaseModel):
     """Every 4xx and 5xx body."""
 
     error: ErrorBody
+
+
+# ---------------------------------------------------------------- plan jobs
+
+
+class Callback(_Strict):
+    url: str = Field(pattern=r"^https?://", description="Where the finished job is POSTed (Standard Webhooks)")
+    secret: str | None = Field(
+        None, description="Standard Webhooks secret, whsec_ + base64; default the service's NAHACO_WEBHOOK_SECRET"
+    )
+
+
+class PlanJobRequest(PlanRequest):
+    """A plan request, planned asynchronously; optionally POSTed back when done."""
+
+    callback: Callback | None = None
+
+
+class JobProgress(BaseModel):
+    elapsed_ms: float
+    iterations: int
+    best_cost: float | None
+
+
+class WebhookState(BaseModel):
+    url: str
+    attempts: int
+    delivered: bool
+    last_status: int | None = Field(description="HTTP status of the last answer, null if none came")
+    last_error: str | None
+
+
+class JobAccepted(BaseModel):
+    id: str
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class PlanJob(BaseModel):
+    """A plan job: its state, its best plan so far (while running) or final plan, its error."""
+
+    id: str
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    created: str = Field(description="ISO 8601, UTC")
+    started: str | None
+    finished: str | None
+    progress: JobProgress | None
+    result: PlanResponse | None = Field(description="The best plan so far while running; the plan when done "
+                                        "(also when cancelled: the best plan found)")
+    error: ErrorBody | None
+    webhook: WebhookState | None

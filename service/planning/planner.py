@@ -7,13 +7,25 @@ colony; a fleet request goes to the fleet colony, whose routes congest each othe
 from __future__ import annotations
 
 import logging
+import threading
 import time
 import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
 
-from service.aco import ColonyParams, MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement, Result, solve
+from service.aco import (
+    Cancelled,
+    ColonyParams,
+    MaxIterations,
+    MaxRuntime,
+    MultipleCriteria,
+    NoImprovement,
+    Result,
+    solve,
+)
 from service.aco.fleet import FleetParams, solve_fleet
 from service.config import Settings
 from service.domain import cost as cm
@@ -53,6 +65,20 @@ class ModelSource(Protocol):
         ...
 
 
+StoppedBy = Literal["time_limit", "iterations", "converged", "exact", "cancelled", "running"]
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a running plan stands; ``best()`` builds the best plan so far as a response
+    (a report's worth of work: call it only when it will be used, and within the call)."""
+
+    iterations: int
+    best_cost: float
+    elapsed_ms: float
+    best: Callable[[], PlanResponse]
+
+
 class Planner:
     """Turns validated requests into plans. Thread-safe: it holds no per-plan state."""
 
@@ -60,9 +86,21 @@ class Planner:
         self.settings = settings
         self.models = models
 
-    def plan(self, request: PlanRequest, start: float | None = None) -> PlanResponse:
+    def plan(
+        self,
+        request: PlanRequest,
+        start: float | None = None,
+        *,
+        plan_id: str | None = None,
+        cancel: threading.Event | None = None,
+        on_progress: Callable[[Progress], None] | None = None,
+    ) -> PlanResponse:
         """Plan one request; the clock of its time limit starts at ``start`` (the
         request's arrival, ``time.perf_counter()`` seconds; default now).
+
+        ``plan_id`` names the plan (default a new id); setting ``cancel`` stops the search
+        and returns the best plan so far (stopped_by 'cancelled'); ``on_progress`` hears
+        of every iteration.
 
         Raises
         ------
@@ -102,6 +140,8 @@ class Planner:
                 k, f = ((s.fleet_converge_iterations, s.fleet_converge_share) if fleet_plan
                         else (s.converge_iterations, s.converge_share))
                 criteria.append(NoImprovement(k, f, start=start))
+            if cancel is not None:
+                criteria.append(Cancelled(cancel))
             return MultipleCriteria(criteria)
 
         def schedule(criteria: MultipleCriteria):
@@ -117,10 +157,39 @@ class Planner:
         if built - start > budget:
             warnings.append(f"building the stop-to-stop costs took {1000 * (built - start):.0f} ms, more than "
                             f"the time limit of {1000 * budget:.0f} ms: the plan is the first valid one")
+        plan_id = plan_id or uuid.uuid4().hex
+
+        def respond(routes, unassigned, iterations, ants, stopped) -> PlanResponse:
+            planned, totals = report(problem, request, routes, unassigned)
+            return PlanResponse(
+                plan_id=plan_id,
+                model=model.ref if model is not None else None,
+                routes=planned,
+                unassigned=unassigned,
+                totals=totals,
+                solver=SolverReport(
+                    heuristic=opts.heuristic, iterations=iterations,
+                    elapsed_ms=round((time.perf_counter() - start) * 1000.0, 3), ants=ants, seed=seed,
+                    local_search=opts.local_search, time_limit_ms=limit_ms, stopped_by=stopped,
+                    warnings=warnings,
+                ),
+            )
+
+        def heard(iterations: int, cost: float, best: Callable[[], PlanResponse]) -> None:
+            if on_progress is not None:
+                on_progress(Progress(iterations, cost, (time.perf_counter() - start) * 1000.0, best))
+
         if not fleet_plan:
             params = self._params(request, problem.n, beta)
             criteria = stop(_SOLVE_SHARE)
-            result = solve(problem.cost, eta, params, criteria, seed=seed)
+
+            def observe(it: int, cost: float, tour: np.ndarray) -> None:
+                heard(it, cost, lambda: respond(
+                    [PlannedRoute(agv=0, places=[*np.roll(tour, -int(np.flatnonzero(tour == 0)[0])).tolist(), 0])],
+                    [], it, params.n_ants, "running"))
+
+            result = solve(problem.cost, eta, params, criteria, seed=seed,
+                           observer=observe if on_progress is not None else None)
             routes = [PlannedRoute(agv=0, places=[*result.tour.tolist(), 0])]
             unassigned: list[Unassigned] = []
             iterations, ants = result.iterations, params.n_ants
@@ -133,33 +202,15 @@ class Planner:
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
                 problem, request, eta, beta, criteria, schedule(criteria), seed,
                 deadline=start + budget * _FLEET_REROUTE_SHARE - reserve,
+                heard=heard if on_progress is not None else None, respond=respond,
             )
 
-        planned, totals = report(problem, request, routes, unassigned)
-        elapsed = (time.perf_counter() - start) * 1000.0
-        response = PlanResponse(
-            plan_id=uuid.uuid4().hex,
-            model=model.ref if model is not None else None,
-            routes=planned,
-            unassigned=unassigned,
-            totals=totals,
-            solver=SolverReport(
-                heuristic=opts.heuristic,
-                iterations=iterations,
-                elapsed_ms=round(elapsed, 3),
-                ants=ants,
-                seed=seed,
-                local_search=opts.local_search,
-                time_limit_ms=limit_ms,
-                stopped_by=stopped,
-                warnings=warnings,
-            ),
-        )
+        response = respond(routes, unassigned, iterations, ants, stopped)
         log.info("planned %d stops on %d routes in %.1f ms, cost %.4f",
-                 problem.n - 1, totals.agvs_used, elapsed, totals.cost)
+                 problem.n - 1, response.totals.agvs_used, response.solver.elapsed_ms, response.totals.cost)
         return response
 
-    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, deadline):
+    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, deadline, heard, respond):
         agvs = request.agvs
         data, unassigned = fleet.fleet_data(problem, request)
         o = request.solver
@@ -169,22 +220,33 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
         )
-        result = solve_fleet(data, eta, params, stop, seed=seed, schedule=schedule)
-        routes = [
-            PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
-            for k, (a, stops) in enumerate(zip(agvs, result.routes))
-        ]
+        def as_planned(plans: list[list[int]]) -> list[PlannedRoute]:
+            return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
+                    for k, (a, stops) in enumerate(zip(agvs, plans))]
+
+        def unserved_as_unassigned(places: list[int]) -> list[Unassigned]:
+            ids = problem.stop_ids
+            left = unassigned + [
+                Unassigned(id=ids[p], reason="fleet_capacity",
+                           message=f"cargo {ids[p]!r}: the fleet is full (capacity or distance) without it")
+                for p in places
+            ]
+            order = {c.id: k for k, c in enumerate(request.cargo)}
+            return sorted(left, key=lambda u: order[u.id])
+
+        def observe(it: int, cost: float, best) -> None:
+            def interim() -> PlanResponse:
+                plans, unserved = best()
+                return respond(as_planned(plans), unserved_as_unassigned(unserved), it, params.n_ants, "running")
+            heard(it, cost, interim)
+
+        result = solve_fleet(data, eta, params, stop, seed=seed, schedule=schedule,
+                             observer=observe if heard is not None else None)
+        routes = as_planned(result.routes)
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         routes = fleet.reroute(problem, request, routes, limits, deadline)
-        ids = problem.stop_ids
-        unassigned += [
-            Unassigned(id=ids[p], reason="fleet_capacity",
-                       message=f"cargo {ids[p]!r}: the fleet is full (capacity or distance) without it")
-            for p in result.unserved
-        ]
-        order = {c.id: k for k, c in enumerate(request.cargo)}
-        unassigned.sort(key=lambda u: order[u.id])
-        return routes, unassigned, result.iterations, params.n_ants, _stopped_by(None, o.iterations, stop, result.iterations)
+        stopped = _stopped_by(None, o.iterations, stop, result.iterations)
+        return routes, unserved_as_unassigned(result.unserved), result.iterations, params.n_ants, stopped
 
     def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
         o = request.solver
@@ -234,9 +296,11 @@ def check_limits(settings: Settings, request: PlanRequest) -> None:
 
 
 def _stopped_by(result: Result | None, iterations: int | None, criteria: MultipleCriteria,
-                done: int | None = None) -> Literal["time_limit", "iterations", "converged", "exact"]:
+                done: int | None = None) -> StoppedBy:
     if result is not None and result.exact:
         return "exact"
+    if any(isinstance(c, Cancelled) and c.event.is_set() for c in criteria.criteria):
+        return "cancelled"
     done = result.iterations if result is not None else done
     if iterations is not None and done >= iterations:
         return "iterations"

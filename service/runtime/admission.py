@@ -49,6 +49,10 @@ class Admission:
         self.min_share = min_share
 
     @property
+    def is_open(self) -> bool:
+        return self._open
+
+    @property
     def in_flight(self) -> int:
         return len(self._tickets)
 

@@ -38,6 +38,9 @@ class Metrics:
             "nahaco_plan_rejections", "Plans refused before they ran, by reason "
             "(overloaded, shutting_down, deadline_exceeded, too_large)", ["reason"], registry=r,
         )
+        self.jobs = Counter(
+            "nahaco_plan_jobs_finished", "Plan jobs finished, by status", ["status"], registry=r
+        )
         self.queue_wait = Histogram(
             "nahaco_plan_queue_wait_seconds", "Time from a plan's arrival to its start on a planning thread",
             registry=r, buckets=(0.001, 0.005, 0.01, 0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10),

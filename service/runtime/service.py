@@ -16,6 +16,8 @@ from service.domain.schemas import PlanRequest, PlanResponse
 from service.planning.planner import Planner, check_limits, deadline_of
 from service.runtime import warmup
 from service.runtime.admission import Admission, Ticket
+from service.runtime.jobs import Jobs
+from service.runtime.jobstore import open_store
 from service.runtime.metrics import Metrics
 from service.store import ModelStore
 
@@ -49,6 +51,7 @@ class Service:
         self._warm = threading.Event()
         self._draining = threading.Event()
         self._stopped = False
+        self.jobs: Jobs | None = None  # opened at start: the job store may be a database
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -62,6 +65,8 @@ class Service:
             self._stopped = False
         self.store.reload()
         self._publish_model()
+        self.jobs = Jobs(self, open_store(self.settings.job_store_url))
+        self.jobs.start()
         # Everything alive now (modules, torch, the model) lives as long as the process:
         # moving it out of the collector's reach keeps full collections, which a plan's
         # report of thousands of small objects triggers, from pausing the plan for 100 ms+.
@@ -80,6 +85,8 @@ class Service:
 
     def stop(self) -> None:
         self.drain()
+        if self.jobs is not None:
+            self.jobs.stop()  # its running jobs finish on the pool first
         self.pool.shutdown(wait=True, cancel_futures=True)
         self._stopped = True
 

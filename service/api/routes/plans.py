@@ -1,66 +1,46 @@
 from __future__ import annotations
 
-import re
+from typing import Annotated
 
-import anyio
-from fastapi import APIRouter, Request, Response
-from fastapi.exceptions import RequestValidationError
-from pydantic import ValidationError
+from fastapi import APIRouter, Header, Request, Response
 
+from service.api.bodies import fingerprint, openapi_body, parse, peek_time_limit_ms
 from service.api.deps import ServiceDep
 from service.api.errors import responses, status_of
+from service.api.idempotency import idempotent
 from service.domain.errors import ServiceError
 from service.domain.schemas import PlanRequest, PlanResponse
 
 router = APIRouter(prefix="/v1/plans", tags=["plans"])
 
-_BODY = {"requestBody": {"required": True, "content": {"application/json": {
-    "schema": {"$ref": "#/components/schemas/PlanRequest"}}}}}
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", description=(
+    "Retry-safe: the same key with the same body replays the first answer; another body is 422; "
+    "while the first is still planning, 409. Keys are kept 24 h."))]
 
 
-# Bodies are parsed off the event loop, one at a time: a large warehouse takes tens of
-# milliseconds to validate, holding the GIL; a burst parsed on many threads at once would
-# starve the event loop (and /healthz) of it as surely as parsing on the loop itself.
-_PARSING = anyio.CapacityLimiter(1)
-
-
-# The one place a key of this name is valid is solver.time_limit_ms (every model forbids
-# unknown keys), so one match in the raw body is the request's time limit; no match, or
-# several, and admission waits for the parse.
-_TIME_LIMIT = re.compile(rb'"time_limit_ms"\s*:\s*(\d{1,9})\s*[,}]')
-
-
-def peek_time_limit_ms(raw: bytes) -> int | None:
-    found = _TIME_LIMIT.findall(raw)
-    return int(found[0]) if len(found) == 1 else None
-
-
-async def parse_plan_request(raw: bytes) -> PlanRequest:
-    """The body as a PlanRequest; validation errors as FastAPI's, located in the body."""
-    try:
-        return await anyio.to_thread.run_sync(PlanRequest.model_validate_json, raw, limiter=_PARSING)
-    except ValidationError as exc:
-        raise RequestValidationError([{**e, "loc": ("body", *e["loc"])} for e in exc.errors()]) from None
-
-
-@router.post("", response_model=PlanResponse, response_model_by_alias=True, openapi_extra=_BODY,
-             responses=responses(400, 413, 422, 500, 503))
-async def create_plan(request: Request, service: ServiceDep) -> Response:
+@router.post("", response_model=PlanResponse, response_model_by_alias=True, openapi_extra=openapi_body(PlanRequest),
+             responses=responses(400, 409, 413, 422, 500, 503))
+async def create_plan(request: Request, service: ServiceDep, idempotency_key: IdempotencyKey = None) -> Response:
     """Plan routes through the warehouse that serve the cargo, from the AGVs' starts to their ends.
 
     The time limit counts from the request's arrival; a request the service cannot start
     in time is refused at once with 503 and Retry-After."""
+    arrival = request.state.arrival
     try:
-        arrival = request.state.arrival
         service.check_room(arrival)  # a full service refuses before reading the body
         raw = await request.body()
         service.check_room(arrival, peek_time_limit_ms(raw))  # ... and this one, before parsing it
-        body = await parse_plan_request(raw)
-        response = await service.plan(body, arrival=arrival)
+        body = await parse(raw, PlanRequest)
+
+        async def answer() -> tuple[int, str, dict]:
+            plan = await service.plan(body, arrival=arrival)
+            # Sent as it is, not validated again by FastAPI (thousands of leg edges would
+            # hold the event loop for 100 ms and more).
+            return 200, plan.model_dump_json(by_alias=True), {}
+
+        response = await idempotent(service, "plans", idempotency_key, lambda: fingerprint(raw), answer)
     except ServiceError as exc:
         service.metrics.requests.labels(str(status_of(exc))).inc()
         raise
     service.metrics.requests.labels("200").inc()
-    # The plan is a PlanResponse already: send it as is, not validated again (a fleet plan
-    # holds thousands of leg edges; that would hold the event loop for 100 ms and more).
-    return Response(response.model_dump_json(by_alias=True), media_type="application/json")
+    return response

@@ -1,0 +1,90 @@
+from __future__ import annotations
+
+import asyncio
+import json
+
+import anyio
+from fastapi import APIRouter, Header, Request, Response
+from fastapi.responses import StreamingResponse
+
+from service.api.bodies import fingerprint, openapi_body, parse
+from service.api.deps import ServiceDep
+from service.api.errors import responses
+from service.api.idempotency import idempotent
+from service.api.routes.plans import IdempotencyKey
+from service.domain.schemas import JobAccepted, PlanJob, PlanJobRequest
+from service.runtime.jobs import view
+from service.runtime.jobstore import FINISHED
+
+router = APIRouter(prefix="/v1/plan-jobs", tags=["plan-jobs"])
+
+
+@router.post("", status_code=202, response_model=JobAccepted, openapi_extra=openapi_body(PlanJobRequest),
+             responses={202: {"description": "Accepted; `Location` names the job",
+                              "headers": {"Location": {"schema": {"type": "string"}}}},
+                        **responses(400, 409, 413, 422, 500, 503)})
+async def create_plan_job(request: Request, service: ServiceDep, idempotency_key: IdempotencyKey = None) -> Response:
+    """Queue a plan; poll `GET /v1/plan-jobs/{id}`, follow its events, or get a webhook.
+
+    The job's time limit counts from when it starts planning."""
+    if not service.admission.is_open:  # draining: no new work, jobs included
+        service.check_room(request.state.arrival)
+    raw = await request.body()
+    body = await parse(raw, PlanJobRequest)
+
+    async def answer() -> tuple[int, str, dict]:
+        job = await anyio.to_thread.run_sync(service.jobs.submit, body)
+        accepted = JobAccepted(id=job["id"], status=job["status"])
+        return 202, accepted.model_dump_json(), {"Location": f"/v1/plan-jobs/{job['id']}"}
+
+    return await idempotent(service, "plan-jobs", idempotency_key, lambda: fingerprint(raw), answer)
+
+
+@router.get("/{job_id}", response_model=PlanJob, responses=responses(404, 422, 500))
+async def get_plan_job(job_id: str, service: ServiceDep) -> Response:
+    """The job: status, timestamps, progress, the best plan so far (or the plan), its error."""
+    job = await anyio.to_thread.run_sync(service.jobs.get, job_id)
+    return Response(view(job).model_dump_json(by_alias=True), media_type="application/json")
+
+
+@router.post("/{job_id}/cancel", response_model=PlanJob, responses=responses(404, 422, 500))
+async def cancel_plan_job(job_id: str, service: ServiceDep) -> Response:
+    """Stop the job's search within a second and keep its best plan (status `cancelled`)."""
+    job = await anyio.to_thread.run_sync(service.jobs.cancel, job_id)
+    return Response(view(job).model_dump_json(by_alias=True), media_type="application/json")
+
+
+@router.get("/{job_id}/events", response_class=StreamingResponse,
+            responses={200: {"description": "Server-sent events: `status` and `progress`, each with its `id`; "
+                             "resume with Last-Event-ID", "content": {"text/event-stream": {}}},
+                       **responses(404, 422, 500)})
+async def plan_job_events(job_id: str, service: ServiceDep,
+                          last_event_id: str | None = Header(None, alias="Last-Event-ID")) -> StreamingResponse:
+    """Progress of the job as server-sent events, until it ends."""
+    jobs = service.jobs
+    await anyio.to_thread.run_sync(jobs.get, job_id)  # 404 before the stream starts
+    after = int(last_event_id) if last_event_id and last_event_id.isdigit() else 0
+
+    async def stream():
+        nonlocal after
+        idle = 0.0
+        while True:
+            events = await anyio.to_thread.run_sync(jobs.store.events_after, job_id, after)
+            for e in events:
+                after = e.id
+                yield f"id: {e.id}\nevent: {e.kind}\ndata: {json.dumps(e.data)}\n\n"
+            if events:
+                idle = 0.0
+            if any(e.kind == "status" and e.data.get("status") in FINISHED for e in events):
+                return
+            if not events:
+                job = await anyio.to_thread.run_sync(jobs.store.get, job_id)
+                if job is None or (job["status"] in FINISHED and not jobs.store.events_after(job_id, after)):
+                    return
+            await asyncio.sleep(0.25)
+            idle += 0.25
+            if idle >= 15:  # a comment keeps proxies from closing a quiet stream
+                idle = 0.0
+                yield ": keep-alive\n\n"
+
+    return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store"})
