@@ -146,6 +146,13 @@ class Jobs:
             self._finish_queued_cancel(job_id)
             return
         if not claimed:
+            if job["status"] == "running" and job["attempts"] >= self.settings.job_attempts:
+                # Taken over from workers that died with it, too often: say so, do not loop.
+                self.store.update(job_id, status="failed", finished=time.time(), error={
+                    "code": "interrupted", "message": f"its worker died while planning, {job['attempts']} times",
+                    "field": None})
+                self._ended(job_id)
+                return
             self.store.update(job_id, status="running", started=time.time(), worker=self.worker,
                               attempts=job["attempts"] + 1)
         self.store.add_event(job_id, "status", {"status": "running", "worker": self.worker})

@@ -1,0 +1,121 @@
+"""Plan jobs on a real PostgreSQL shared by two service processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from tests.api.test_shutdown import _free_port
+from tests.conftest import tiny_request
+from tests.pg import Cluster
+
+pytestmark = pytest.mark.postgres
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = Cluster()
+    yield c
+    c.stop()
+
+
+class Replica:
+    def __init__(self, url: str, tmp, name: str):
+        self.port = _free_port()
+        env = {**os.environ, "NAHACO_JOB_STORE": url, "NAHACO_WARMUP": "false",
+               "NAHACO_MODEL_STORE": str(tmp / "no-models"), "NAHACO_JOB_HEARTBEAT_S": "0.5",
+               "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2"}
+        self.log = open(tmp / f"{name}.log", "w")
+        self.proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(self.port)],
+                                     env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.base = f"http://127.0.0.1:{self.port}"
+        deadline = time.time() + 90
+        while True:
+            try:
+                if httpx.get(f"{self.base}/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert self.proc.poll() is None and time.time() < deadline, (tmp / f"{name}.log").read_text()
+            time.sleep(0.2)
+
+    def get(self, job_id: str) -> dict:
+        return httpx.get(f"{self.base}/v1/plan-jobs/{job_id}", timeout=10).json()
+
+    def wait(self, job_id: str, until, seconds: float = 60) -> dict:
+        deadline = time.time() + seconds
+        while True:
+            job = self.get(job_id)
+            if until(job) or time.time() > deadline:
+                return job
+            time.sleep(0.1)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(timeout=60)
+        self.log.close()
+
+
+@pytest.fixture
+def database(cluster):
+    return cluster.fresh_database()
+
+
+@pytest.fixture
+def replicas(database, tmp_path):
+    made = [Replica(database, tmp_path, "a"), Replica(database, tmp_path, "b")]
+    yield made
+    for r in made:
+        r.close()
+
+
+def _slow(ms: int) -> dict:
+    body = tiny_request()
+    body["solver"] = {"time_limit_ms": ms, "seed": 1, "stop_when_converged": False}
+    return body
+
+
+def _runs(database: str, job_id: str) -> tuple[str, int]:
+    """(worker, attempts) of a job, read from the database itself."""
+    import psycopg
+
+    with psycopg.connect(database) as conn:
+        return conn.execute("SELECT worker, attempts FROM nahaco_jobs WHERE id = %s", (job_id,)).fetchone()
+
+
+def test_any_replica_answers_for_any_job(replicas):
+    """A job submitted to one replica is read from the other, both ways; an
+    Idempotency-Key used on one replica replays on the other."""
+    a, b = replicas
+    ids = [httpx.post(f"{r.base}/v1/plan-jobs", json=tiny_request(), timeout=10).json()["id"] for r in (a, b)]
+    for job_id, other in zip(ids, (b, a)):
+        job = other.wait(job_id, lambda j: j["status"] == "succeeded")
+        assert job["status"] == "succeeded" and job["result"]["plan_id"] == job_id
+    key = {"Idempotency-Key": "shared-key"}
+    first = httpx.post(f"{a.base}/v1/plan-jobs", json=tiny_request(), headers=key, timeout=10)
+    again = httpx.post(f"{b.base}/v1/plan-jobs", json=tiny_request(), headers=key, timeout=10)
+    assert first.json() == again.json() and again.headers["Idempotent-Replayed"] == "true"
+
+
+def test_a_job_whose_worker_died_is_finished_by_the_other(replicas, database):
+    """The replica planning a job is killed (SIGKILL) mid-job: once its heartbeat is 3 s
+    old the other replica takes the job up and finishes it."""
+    a, b = replicas
+    job_id = httpx.post(f"{a.base}/v1/plan-jobs", json=_slow(4000), timeout=10).json()["id"]
+    assert a.wait(job_id, lambda j: j["progress"] is not None)["status"] == "running"
+    worker, attempts = _runs(database, job_id)
+    runner = next(r for r in replicas if f"-{r.proc.pid}-" in worker)
+    survivor = b if runner is a else a
+    runner.proc.send_signal(signal.SIGKILL)
+    runner.proc.wait(timeout=10)
+    done = survivor.wait(job_id, lambda j: j["status"] in ("succeeded", "failed"), seconds=60)
+    assert done["status"] == "succeeded" and done["result"] is not None
+    worker_after, attempts_after = _runs(database, job_id)
+    assert f"-{survivor.proc.pid}-" in worker_after and attempts_after == attempts + 1
