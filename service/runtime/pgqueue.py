@@ -46,7 +46,8 @@ class ProcrastinateQueue:
     def start(self) -> None:
         self._thread = threading.Thread(target=self._serve, name="job-queue", daemon=True)
         self._thread.start()
-        self._ready.wait(60)
+        if not self._ready.wait(60):
+            raise RuntimeError("the PostgreSQL job queue did not start within 60 s")
         if self._failed is not None:
             raise RuntimeError(f"the PostgreSQL job queue did not start: {self._failed}") from self._failed
 
@@ -79,17 +80,19 @@ class ProcrastinateQueue:
                 watch.cancel()
 
     async def _schema(self) -> None:
-        """procrastinate's tables, once per database (replicas may start together)."""
-        connector = self.app.connector
-        await connector.execute_query_async("SELECT pg_advisory_lock(727273)")
-        try:
-            present = await connector.execute_query_one_async(
-                "SELECT to_regclass('procrastinate_jobs') IS NOT NULL AS present")
-            if not present["present"]:
-                await self.app.schema_manager.apply_schema_async()
+        await asyncio.to_thread(self._create_schema)
+
+    def _create_schema(self) -> None:
+        """procrastinate's tables, once per database: in one transaction holding an advisory
+        lock, so replicas starting together neither race nor wait on each other for long."""
+        import psycopg
+
+        with psycopg.connect(self.conninfo) as conn, conn.transaction():
+            conn.execute("SELECT pg_advisory_xact_lock(727273)")
+            present = conn.execute("SELECT to_regclass('procrastinate_jobs') IS NOT NULL").fetchone()[0]
+            if not present:
+                conn.execute(self.app.schema_manager.get_schema())
                 log.info("created procrastinate's schema")
-        finally:
-            await connector.execute_query_async("SELECT pg_advisory_unlock(727273)")
 
     async def _retry_stalled(self) -> None:
         s = self.jobs.settings
