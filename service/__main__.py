@@ -39,6 +39,10 @@ def _plan(args: argparse.Namespace) -> int:
     except ServiceError as exc:
         print(json.dumps(exc.body()), file=sys.stderr)
         return 2
+    if args.svg:
+        from service.planning.view import render
+
+        Path(args.svg).write_text(render(request, response))
     print(response.model_dump_json(by_alias=True, indent=2))
     return 0
 
@@ -64,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_serve)
     p = sub.add_parser("plan", help="plan a request file and print the response JSON")
     p.add_argument("request", help="path of a PlanRequest JSON file")
+    p.add_argument("--svg", metavar="FILE", help="also write the plan's picture (SVG) to FILE")
     p.set_defaults(func=_plan)
     p = sub.add_parser("openapi", help="print (or write) the OpenAPI contract")
     p.add_argument("-o", "--output")

@@ -12,7 +12,7 @@ from pydantic import BaseModel
 import service
 from service.api import errors
 from service.api.limits import Arrival, BodySizeLimit
-from service.api.routes import health, jobs, models, plans
+from service.api.routes import health, jobs, models, page, plans
 from service.config import Settings, get_settings
 from service.domain.schemas import PlanJobRequest, PlanRequest
 from service.runtime import Service
@@ -62,7 +62,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     errors.install(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(Arrival)  # outermost: added last
-    for r in (plans.router, jobs.router, models.router, health.router):
+    for r in (plans.router, jobs.router, models.router, health.router, page.router):
         app.include_router(r)
     app.openapi = _with_request_schemas(app, [PlanRequest, PlanJobRequest])
     return app

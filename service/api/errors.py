@@ -50,8 +50,11 @@ _DESCRIPTIONS = {
 
 
 def responses(*codes: int) -> dict:
-    """OpenAPI ``responses`` for an operation: each status with the one error schema."""
-    return {c: {"model": ErrorResponse, "description": _DESCRIPTIONS[c]} for c in codes}
+    """OpenAPI ``responses`` for an operation: each status with the one error schema, as
+    JSON whatever the operation's own media type (errors are always JSON)."""
+    schema = {"$ref": "#/components/schemas/ErrorResponse"}
+    return {c: {"model": ErrorResponse, "description": _DESCRIPTIONS[c],
+                "content": {"application/json": {"schema": schema}}} for c in codes}
 
 
 def status_of(exc: Exception) -> int:

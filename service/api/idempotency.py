@@ -18,11 +18,13 @@ from service.api.errors import status_of
 from service.domain.errors import Conflict, InvalidRequest, ServiceError
 from service.runtime.service import Service
 
-Answer = tuple[int, str, dict]  # status, the body as JSON text, headers
+Answer = tuple[int, str, dict]  # status, the body (text), headers (content-type among them)
 
 
 def _response(status: int, body: str, headers: dict) -> Response:
-    return Response(body, status_code=status, headers=headers, media_type="application/json")
+    headers = dict(headers)
+    media = headers.pop("content-type", "application/json")
+    return Response(body, status_code=status, headers=headers, media_type=media)
 
 
 def _checked(key: str) -> str:

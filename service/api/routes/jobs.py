@@ -12,7 +12,9 @@ from service.api.deps import ServiceDep
 from service.api.errors import responses
 from service.api.idempotency import idempotent
 from service.api.routes.plans import IdempotencyKey
-from service.domain.schemas import JobAccepted, PlanJob, PlanJobRequest
+from service.domain.errors import NotFound
+from service.domain.schemas import JobAccepted, PlanJob, PlanJobRequest, PlanRequest, PlanResponse
+from service.planning.view import render
 from service.runtime.jobs import view
 from service.runtime.jobstore import FINISHED
 
@@ -52,6 +54,20 @@ async def cancel_plan_job(job_id: str, service: ServiceDep) -> Response:
     """Stop the job's search within a second and keep its best plan (status `cancelled`)."""
     job = await anyio.to_thread.run_sync(service.jobs.cancel, job_id)
     return Response(view(job).model_dump_json(by_alias=True), media_type="application/json")
+
+
+@router.get("/{job_id}/view.svg", response_class=Response,
+            responses={200: {"description": "The picture of the job's plan (its best so far while running)",
+                             "content": {"image/svg+xml": {"schema": {"type": "string"}}}},
+                       **responses(404, 422, 500)})
+async def plan_job_view(job_id: str, service: ServiceDep) -> Response:
+    """The job's plan as a picture: one panel per level, each route in its own colour."""
+    job = await anyio.to_thread.run_sync(service.jobs.get, job_id)
+    if job["result"] is None:
+        raise NotFound("no_plan_yet", f"plan job {job_id!r} has no plan yet (status {job['status']})")
+    request = PlanRequest.model_validate(job["request"])
+    svg = await anyio.to_thread.run_sync(render, request, PlanResponse.model_validate(job["result"]))
+    return Response(svg, media_type="image/svg+xml")
 
 
 @router.get("/{job_id}/events", response_class=StreamingResponse,
