@@ -12,21 +12,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 
 from service.instances import warehouse_request
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.servers import ServerProcess
 
 
 def main() -> None:
@@ -35,22 +27,9 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    port = _free_port()
-    env = {**os.environ, "NAHACO_WORKERS": "2"}
-    server = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(port)], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"http://127.0.0.1:{port}"
+    server = ServerProcess({"NAHACO_WORKERS": "2"}, ready_within=120)
     try:
-        with httpx.Client(base_url=base, timeout=600) as c:
-            for _ in range(600):
-                try:
-                    if c.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                time.sleep(0.2)
-            else:
-                raise SystemExit("service did not become ready")
+        with httpx.Client(base_url=server.base, timeout=600) as c:
             bodies = [warehouse_request(args.cargo, seed, levels=4, aisles=20, slots=40,
                                         solver={"iterations": args.iterations, "seed": 1})
                       for seed in (1, 2)]
@@ -70,8 +49,7 @@ def main() -> None:
                     list(pool.map(plan, bodies))
                     pairs.append(time.perf_counter() - t)
     finally:
-        server.terminate()
-        server.wait(10)
+        server.close()
     one, pair = min(ones), min(pairs)
     print(f"| cargo | iterations | one plan (s) | two concurrent (s) | ratio |\n|---|---|---|---|---|\n"
           f"| {args.cargo} | {args.iterations} | {one:.2f} | {pair:.2f} | {pair / one:.2f} |")

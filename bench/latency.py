@@ -21,11 +21,11 @@ import time
 
 import httpx
 
-from bench.overload import _free_port, start_server
 from bench.references import lkh3
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import tsp_coords, tsp_request, warehouse_request
+from tests.servers import ServerProcess
 
 DEFAULTS = {  # name -> request body for a seed
     "wh100 default": lambda s: warehouse_request(100, s, levels=4),
@@ -91,17 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=4000)
     parser.add_argument("--url", help="an already running service (default: start one)")
     args = parser.parse_args(argv)
-    proc, base = None, args.url
-    if base is None:
-        port = _free_port()
-        proc = start_server(port)
-        base = f"http://127.0.0.1:{port}"
+    server = None if args.url else ServerProcess()
     try:
-        ok = run(base, args.runs, args.seed)
+        ok = run(args.url or server.base, args.runs, args.seed)
     finally:
-        if proc is not None:
-            proc.terminate()
-            proc.wait(timeout=90)
+        if server is not None:
+            server.close()
     return 0 if ok else 1
 
 

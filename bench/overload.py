@@ -16,10 +16,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import socket
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -27,6 +23,7 @@ from dataclasses import dataclass
 import httpx
 
 from service.instances import warehouse_request
+from tests.servers import ServerProcess
 
 
 @dataclass
@@ -36,29 +33,6 @@ class Answer:
     code: str | None
     retry_after: str | None
     server_ms: float | None = None  # the plan's own elapsed_ms, from its arrival
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(port: int, env: dict | None = None) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(port)],
-                            env={**os.environ, **(env or {})}, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=1).status_code == 200:
-                return proc
-        except httpx.TransportError:
-            pass
-        if proc.poll() is not None:
-            raise RuntimeError("the service exited before it was ready")
-        time.sleep(0.2)
-    proc.kill()
-    raise RuntimeError("the service did not become ready in 300 s")
 
 
 def run(base: str, n_clients: int, limit_ms: int, cargo: int) -> dict:
@@ -144,18 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cargo", type=int, default=500)
     parser.add_argument("--url", help="an already running service (default: start one)")
     args = parser.parse_args(argv)
-    proc = None
-    base = args.url
-    if base is None:
-        port = _free_port()
-        proc = start_server(port)
-        base = f"http://127.0.0.1:{port}"
+    server = None if args.url else ServerProcess()
+    base = args.url or server.base
     try:
         result = run(base, args.clients, args.time_limit_ms, args.cargo)
     finally:
-        if proc is not None:
-            proc.terminate()
-            proc.wait(timeout=90)
+        if server is not None:
+            server.close()
     return 0 if report(result, args.time_limit_ms) else 1
 
 

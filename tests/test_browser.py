@@ -9,8 +9,8 @@ import shutil
 
 import pytest
 
-from tests.api.test_shutdown import _free_port
 from tests.conftest import tiny_request
+from tests.servers import ServerProcess
 
 pytestmark = pytest.mark.browser
 
@@ -39,13 +39,9 @@ def browser(tmp_path):
 
 @pytest.fixture
 def server(tmp_path):
-    from bench.overload import start_server
-
-    port = _free_port()
-    proc = start_server(port, {"NAHACO_WARMUP": "false", "NAHACO_MODEL_STORE": str(tmp_path / "none")})
-    yield f"http://127.0.0.1:{port}"
-    proc.terminate()
-    proc.wait(timeout=60)
+    process = ServerProcess({"NAHACO_WARMUP": "false", "NAHACO_MODEL_STORE": str(tmp_path / "none")})
+    yield process.base
+    process.close()
 
 
 def test_page_plans_a_request_file_and_shows_picture_and_totals(browser, server, tmp_path):

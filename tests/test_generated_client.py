@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.api.test_shutdown import _free_port
 from tests.conftest import tiny_request
+from tests.servers import ServerProcess
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,12 +28,9 @@ def test_generated_client_reads_a_422s_field(tmp_path, monkeypatch):
     plans = importlib.import_module("client.api.plans.plans_create_plan")
     models = importlib.import_module("client.models")
 
-    from bench.overload import start_server
-
-    port = _free_port()
-    proc = start_server(port, {"NAHACO_WARMUP": "false", "NAHACO_MODEL_STORE": str(tmp_path / "store")})
+    server = ServerProcess({"NAHACO_WARMUP": "false", "NAHACO_MODEL_STORE": str(tmp_path / "store")})
     try:
-        api = client_pkg.Client(base_url=f"http://127.0.0.1:{port}", raise_on_unexpected_status=True)
+        api = client_pkg.Client(base_url=server.base, raise_on_unexpected_status=True)
         bad = tiny_request()
         bad["cargo"][2]["node"] = "nowhere"
         r = plans.sync_detailed(client=api, body=models.PlanRequest.from_dict(bad))
@@ -43,6 +40,5 @@ def test_generated_client_reads_a_422s_field(tmp_path, monkeypatch):
         ok = plans.sync_detailed(client=api, body=models.PlanRequest.from_dict(tiny_request()))
         assert ok.status_code == 200 and ok.parsed.totals.cost > 0
     finally:
-        proc.terminate()
-        proc.wait(timeout=60)
+        server.close()
     assert sys.modules.get("client") is client_pkg

@@ -19,7 +19,6 @@ then cost).
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from service.aco.routes import (

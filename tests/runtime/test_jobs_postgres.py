@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
-from tests.api.test_shutdown import _free_port
 from tests.conftest import tiny_request
 from tests.pg import Cluster
+from tests.servers import ServerProcess
 
 pytestmark = pytest.mark.postgres
 
@@ -25,25 +22,14 @@ def cluster():
     c.stop()
 
 
-class Replica:
+class Replica(ServerProcess):
+    """A service process on the shared database, with quick heartbeats."""
+
     def __init__(self, url: str, tmp, name: str):
-        self.port = _free_port()
-        env = {**os.environ, "NAHACO_JOB_STORE": url, "NAHACO_WARMUP": "false",
-               "NAHACO_MODEL_STORE": str(tmp / "no-models"), "NAHACO_JOB_HEARTBEAT_S": "0.5",
-               "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2"}
-        self.log = open(tmp / f"{name}.log", "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(self.port)],
-                                     env=env, stdout=self.log, stderr=subprocess.STDOUT)
-        self.base = f"http://127.0.0.1:{self.port}"
-        deadline = time.time() + 90
-        while True:
-            try:
-                if httpx.get(f"{self.base}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert self.proc.poll() is None and time.time() < deadline, (tmp / f"{name}.log").read_text()
-            time.sleep(0.2)
+        super().__init__({"NAHACO_JOB_STORE": url, "NAHACO_WARMUP": "false",
+                          "NAHACO_MODEL_STORE": str(tmp / "no-models"), "NAHACO_JOB_HEARTBEAT_S": "0.5",
+                          "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2"},
+                         log=tmp / f"{name}.log", ready_within=90)
 
     def get(self, job_id: str) -> dict:
         return httpx.get(f"{self.base}/v1/plan-jobs/{job_id}", timeout=10).json()
@@ -56,11 +42,6 @@ class Replica:
                 return job
             time.sleep(0.1)
 
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            self.proc.wait(timeout=60)
-        self.log.close()
 
 
 @pytest.fixture
