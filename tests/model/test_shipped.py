@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 
 from service.api.app import create_app
 from service.config import Settings
-from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.instances import fleet_request, tsp_coords, tsp_request, warehouse_request
 from service.store import ModelStore
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
@@ -38,8 +38,12 @@ def client():
         warehouse_request(60, seed=78, levels=3, aisles=8, slots=14, one_way=True,
                           solver={"heuristic": "neural", "time_limit_ms": 800, "local_search": False}),
         tsp_request(tsp_coords(150, 9), solver={"heuristic": "neural", "time_limit_ms": 800}),
+        fleet_request(50, 4, seed=79, levels=3, aisles=6, slots=12,
+                      solver={"heuristic": "neural", "time_limit_ms": 1000, "seed": 4}),
+        {**fleet_request(40, 3, seed=80, levels=2, aisles=6, slots=10, solver={"heuristic": "neural", "iterations": 3}),
+         "agvs": [{"id": "far", "start": 7, "end": 9, "capacity": {"items": 20}}, {"id": "near"}]},
     ],
-    ids=["tiny", "wh100", "wh60-oneway-no-ls", "tsp150"],
+    ids=["tiny", "wh100", "wh60-oneway-no-ls", "tsp150", "fleet50", "fleet-with-terminals"],
 )
 def test_neural_plans_are_valid(client, body):
     r = client.post("/v1/plans", json=body)
