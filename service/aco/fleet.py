@@ -135,9 +135,8 @@ def solve_fleet(
     if eta.shape != (m, m):
         raise ValueError(f"eta must be ({m}, {m}), got {eta.shape}")
     custs = np.flatnonzero(data.priority > 0).astype(np.int32)
-    best = new_sol(data)
     if custs.size == 0:
-        return FleetResult(get_routes(data, best), [], 0.0, 0.0, 0, time.perf_counter() - start)
+        return FleetResult(get_routes(data, new_sol(data)), [], 0.0, 0.0, 0, time.perf_counter() - start)
     rng = np.random.default_rng(seed)
 
     eta_b = _normalise_eta(eta, params.beta)
