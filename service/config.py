@@ -28,6 +28,12 @@ class Settings(BaseSettings):
     max_edges: int = Field(200_000, gt=0)
     max_cargo: int = Field(2_000, gt=0)
     max_agvs: int = Field(500, gt=0)
+    max_plan_memory_mb: float = Field(
+        1024, gt=0, description="Largest estimated memory of one plan; a larger request is refused (413) at once"
+    )
+    memory_budget_mb: float = Field(
+        2048, gt=0, description="Estimated memory of all plans in flight together; beyond it admission waits (503)"
+    )
 
     # Solver defaults and bounds.
     default_time_limit_ms: int = Field(2_000, gt=0)

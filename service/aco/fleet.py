@@ -240,7 +240,7 @@ def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, sch
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
             data, cur, best, save, scratch, adj, custs, steps, temp, temp, params.avg_removed,
-            params.max_string, params.blink, seed,
+            params.max_string, params.blink, seed, done,
         )
         seed = -1  # later chunks continue the stream
         step_time = (time.perf_counter() - t) / steps

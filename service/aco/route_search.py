@@ -632,7 +632,7 @@ def _dedupe(pending, removed, n, mark):  # pragma: no cover
 
 @kernel
 def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
-                  avg_removed, max_string, blink, seed):  # pragma: no cover
+                  avg_removed, max_string, blink, seed, step0):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
 
     The temperature falls geometrically from ``t_start`` to ``t_end`` over the chain.
@@ -640,7 +640,8 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     ``s`` ends at the chain's current solution. ``adj`` (M, n) lists each customer's
     customers by increasing cost, itself first; ``x`` is the scratch space. Returns
     the number of improvements of ``best``. A ``seed`` < 0 continues the random stream
-    of the previous call (on the same thread), so chunking a chain changes nothing.
+    of the previous call (on the same thread) and ``step0`` counts the steps before this
+    call, so chunking a chain changes nothing.
     """
     if seed >= 0:
         np.random.seed(seed)
@@ -739,7 +740,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
             if d.flow_on:
                 revert_legs(d, s, legs, n)
             copy_sol(save, s, False)
-        if d.flow_on and it % 32 == 31:
+        if d.flow_on and (step0 + it) % 32 == 31:
             refresh_prices(d, s)
     return improved
 

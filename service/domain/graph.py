@@ -7,6 +7,7 @@ directed ways to drive them (``arc_*``), so flows and reported edges name reques
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba as nb
 import numpy as np
@@ -48,6 +49,11 @@ class WarehouseGraph:
     @property
     def n_nodes(self) -> int:
         return len(self.ids)
+
+    @cached_property
+    def arc_src(self) -> np.ndarray:
+        """(A,) tail node of each arc."""
+        return np.repeat(np.arange(self.n_nodes, dtype=np.int64), np.diff(self.weight.indptr))
 
     def arc(self, u: int, v: int) -> int:
         """Index of the arc u -> v in the per-arc arrays (the cheapest of parallel edges)."""
@@ -132,32 +138,6 @@ def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
     )
 
 
-@dataclass(frozen=True)
-class StopPaths:
-    """Shortest paths (length + congestion) from each stop over the graph.
-
-    Row s of each (S, N) array belongs to the s-th source stop.
-    """
-
-    sources: np.ndarray  # (S,) graph node of each stop
-    distance: np.ndarray  # (S, N) sum of arc lengths along the path
-    congestion: np.ndarray  # (S, N) sum of arc congestion along the path
-    predecessors: np.ndarray  # (S, N) int32, -1 where none
-
-
-def shortest_paths(graph: WarehouseGraph, sources: np.ndarray) -> StopPaths:
-    """A Dijkstra from every source on length + congestion, summing both figures along
-    each path tree as it grows (each node's sums follow its final predecessor).
-
-    Compiled without the GIL, so a large warehouse's searches never stall the event loop
-    or the other plans (scipy's csgraph held it for 150 ms at 500 sources)."""
-    indptr = graph.weight.indptr.astype(np.int64)
-    indices = graph.weight.indices.astype(np.int64)
-    dist, con, pred = _dijkstra_rows(indptr, indices, graph.weight.data.astype(np.float64),
-                                     graph.arc_length, graph.arc_congestion, np.asarray(sources, dtype=np.int64))
-    return StopPaths(sources=sources, distance=dist, congestion=con, predecessors=pred)
-
-
 @nb.njit(cache=True, nogil=True)
 def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
     for a in range(indptr[u], indptr[u + 1]):
@@ -166,41 +146,12 @@ def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
     return -1
 
 
-def tree_edges(graph: WarehouseGraph, paths: StopPaths) -> np.ndarray:
-    """(S, N) int32: the request edge into each node on each source's path tree, -1 at the
-    source and where no path arrives."""
-    return _tree_edges(
-        paths.predecessors.astype(np.int64), graph.weight.indptr.astype(np.int64),
-        graph.weight.indices.astype(np.int64), graph.arc_edge.astype(np.int64),
-    )
-
-
-@nb.njit(cache=True, nogil=True)
-def _tree_edges(pred, indptr, indices, arc_edge):  # pragma: no cover
-    S, N = pred.shape
-    out = np.full((S, N), -1, np.int32)
-    for s in range(S):
-        for v in range(N):
-            p = pred[s, v]
-            if p >= 0:
-                out[s, v] = arc_edge[_arc(indptr, indices, p, v)]
-    return out
-
-
-def cheapest_path(graph: WarehouseGraph, arc_weight: np.ndarray, source: int, target: int,
-                  limit: float = np.inf) -> list[int] | None:
-    """Nodes of a cheapest path source -> target under per-arc weights (>= 0), or None
-    when none costs less than ``limit``. Stops as soon as the target is settled."""
-    nodes = _dijkstra_to(graph.weight.indptr.astype(np.int64), graph.weight.indices.astype(np.int64),
-                         np.ascontiguousarray(arc_weight, np.float64), source, target, limit)
-    return None if nodes.size == 0 else nodes.tolist()
-
-
 @nb.njit(cache=True, nogil=True)
 def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v,
               arc_a, arc_b, sum_a, sum_b):  # pragma: no cover
-    """Dijkstra from ``source`` into the row arrays ``dist`` (inf) and ``pred`` (-1), with
-    a binary heap; stops once ``target`` (-1: none) is settled or costs reach ``limit``.
+    """Dijkstra from ``source`` into the row arrays ``dist`` (inf) and ``pred`` (-1: the
+    arc into each node on its path), with a binary heap; stops once ``target`` (-1:
+    none) is settled or costs reach ``limit``.
 
     Where ``sum_a`` / ``sum_b`` are rows (not empty), they receive the sums of the per-arc
     figures ``arc_a`` / ``arc_b`` along each node's path: set with its predecessor, from
@@ -240,7 +191,7 @@ def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, hea
             nd = d + w[a]
             if nd < dist[v]:
                 dist[v] = nd
-                pred[v] = u
+                pred[v] = a
                 if summing:
                     sum_a[v] = sum_a[u] + arc_a[a]
                     sum_b[v] = sum_b[u] + arc_b[a]
@@ -258,30 +209,40 @@ def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, hea
 
 
 @nb.njit(cache=True, nogil=True)
-def _dijkstra_rows(indptr, indices, w, arc_length, arc_congestion, sources):  # pragma: no cover
-    """(S, N) length and congestion along each source's shortest-path tree, and the
-    tree's predecessors (int32, -1 where none)."""
+def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, targets):  # pragma: no cover
+    """From each source: length and congestion along its shortest-path tree to each
+    target, (S, T) each, and the tree as the arc into every node, (S, N) int32 (-1 at the
+    source and where no path arrives). Scratch is one row: the peak is the outputs."""
     n = indptr.shape[0] - 1
     s = sources.shape[0]
-    length = np.full((s, n), np.inf)
-    con = np.full((s, n), np.inf)
-    pred = np.full((s, n), -1, np.int32)
+    t = targets.shape[0]
+    length = np.empty((s, t))
+    con = np.empty((s, t))
+    pred = np.empty((s, n), np.int32)
     dist = np.empty(n)
+    row_len = np.empty(n)
+    row_con = np.empty(n)
     row_pred = np.empty(n, np.int64)
     heap_d = np.empty(indices.shape[0] + 1)
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
     for k in range(s):
         dist[:] = np.inf
+        row_len[:] = np.inf
+        row_con[:] = np.inf
         row_pred[:] = -1
         _dijkstra(indptr, indices, w, sources[k], -1, np.inf, dist, row_pred, heap_d, heap_v,
-                  arc_length, arc_congestion, length[k], con[k])
+                  arc_length, arc_congestion, row_len, row_con)
+        for q in range(t):
+            length[k, q] = row_len[targets[q]]
+            con[k, q] = row_con[targets[q]]
         for v in range(n):
             pred[k, v] = row_pred[v]
     return length, con, pred
 
 
 @nb.njit(cache=True, nogil=True)
-def _dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
+def dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
+    """The arcs of a cheapest path source -> target cheaper than ``limit`` (empty: none)."""
     n = indptr.shape[0] - 1
     dist = np.full(n, np.inf)
     pred = np.full(n, -1, np.int64)
@@ -289,26 +250,20 @@ def _dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
     none = np.zeros(0)
     _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v, none, none, none, none)
-    if not dist[target] < limit:
+    if source == target or not dist[target] < limit:
         return np.zeros(0, np.int64)
-    k = 1
+    tails = np.empty(indices.shape[0], np.int64)
+    for u in range(n):
+        for a in range(indptr[u], indptr[u + 1]):
+            tails[a] = u
+    k = 0
     v = target
     while v != source:
-        v = pred[v]
+        v = tails[pred[v]]
         k += 1
     out = np.empty(k, np.int64)
     v = target
     for q in range(k - 1, -1, -1):
-        out[q] = v
-        if q > 0:
-            v = pred[v]
+        out[q] = pred[v]
+        v = tails[pred[v]]
     return out
-
-
-def node_path(paths: StopPaths, row: int, target: int) -> list[int]:
-    """Graph nodes from source stop ``row`` to node ``target``, both ends included."""
-    pred = paths.predecessors[row]
-    out = [target]
-    while out[-1] != paths.sources[row]:
-        out.append(int(pred[out[-1]]))
-    return out[::-1]

@@ -13,7 +13,8 @@ from scipy.spatial.distance import cdist
 
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
-from service.domain.graph import StopPaths, WarehouseGraph, build_graph, node_path, shortest_paths
+from service.domain.contraction import Contracted, PlacePaths, contract, leg_super_arcs, place_paths
+from service.domain.graph import WarehouseGraph, build_graph
 from service.domain.schemas import NodeId, PlanRequest, Point
 
 DEPOT = "depot"
@@ -36,7 +37,8 @@ class Problem:
     cost: np.ndarray  # (P, P) Eq. 9 leg cost
     graph: WarehouseGraph | None = None
     stop_nodes: np.ndarray | None = None  # (P,) graph node per place
-    paths: StopPaths | None = None  # one row per place
+    contracted: Contracted | None = None  # the graph the searches ran on
+    paths: PlacePaths | None = None  # one row per place
     agv_start: np.ndarray | None = None  # (K,) place of each AGV's start (fleet requests)
     agv_end: np.ndarray | None = None  # (K,) place of each AGV's end
 
@@ -49,11 +51,19 @@ class Problem:
     def n_places(self) -> int:
         return self.distance.shape[0]
 
-    def leg_nodes(self, i: int, j: int) -> list[int] | None:
-        """Graph nodes along the leg between places i -> j, or None without a graph."""
-        if self.paths is None or self.stop_nodes is None:
+    def leg_arcs(self, i: int, j: int) -> np.ndarray | None:
+        """Original arcs along the leg between places i -> j (its shortest path), or None
+        without a graph."""
+        if self.paths is None or self.contracted is None:
             return None
-        return node_path(self.paths, i, int(self.stop_nodes[j]))
+        return self.contracted.expand(leg_super_arcs(self.contracted, self.paths, i, j))
+
+    def leg_nodes(self, i: int, j: int) -> list[int] | None:
+        """Graph nodes along the leg between places i -> j, both ends included."""
+        arcs = self.leg_arcs(i, j)
+        if arcs is None:
+            return None
+        return nodes_of(self.graph, arcs, int(self.stop_nodes[i]))
 
     def stops(self) -> Problem:
         """The problem over the stops only (the depot and the cargo), as the network reads it."""
@@ -64,7 +74,7 @@ class Problem:
             self, distance=self.distance[:n, :n], congestion=self.congestion[:n, :n],
             handling=self.handling[:n, :n], cost=self.cost[:n, :n],
             stop_nodes=self.stop_nodes[:n] if self.stop_nodes is not None else None,
-            paths=None, agv_start=None, agv_end=None,
+            contracted=None, paths=None, agv_start=None, agv_end=None,
         )
 
 
@@ -91,8 +101,15 @@ class _Places:
         return self.keys[key]
 
 
-def build_problem(request: PlanRequest) -> Problem:
-    """Build the pair matrices for a request.
+def nodes_of(graph: WarehouseGraph, arcs: np.ndarray, start: int) -> list[int]:
+    """The nodes a sequence of arcs visits, from ``start`` (a leg of no arcs: just it)."""
+    if len(arcs) == 0:
+        return [start]
+    return [int(graph.arc_src[arcs[0]]), *graph.weight.indices[arcs].tolist()]
+
+
+def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
+    """Build the pair matrices for a request (on the contracted graph unless told not to).
 
     Raises
     ------
@@ -167,14 +184,14 @@ def build_problem(request: PlanRequest) -> Problem:
             end = start if agv.end is None else _terminal(agv.end, places, metric, graph, node_of, f"agvs[{k}].end")
             agv_start[k], agv_end[k] = start, end
 
-    paths = None
+    paths = contracted = None
     place_nodes = None
     if metric == "graph":
         assert graph is not None
         place_nodes = np.asarray(stop_nodes + places.extra, dtype=np.int64)
-        paths = shortest_paths(graph, place_nodes)
-        distance = paths.distance[:, place_nodes]
-        congestion = paths.congestion[:, place_nodes]
+        contracted = contract(graph, place_nodes, enabled=contract_graph)
+        paths = place_paths(contracted, place_nodes)
+        distance, congestion = paths.distance, paths.congestion
         if request.agvs is None:
             _check_reachable(distance, request)
     elif metric == "matrix":
@@ -200,6 +217,7 @@ def build_problem(request: PlanRequest) -> Problem:
         cost=cm.leg_cost(hand, congestion),
         graph=graph,
         stop_nodes=place_nodes,
+        contracted=contracted,
         paths=paths,
         agv_start=agv_start,
         agv_end=agv_end,

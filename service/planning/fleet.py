@@ -2,9 +2,11 @@
 
 Before the search, cargo that no AGV could serve alone is set aside with its reason
 (DESIGN.md, "Fleet plans"); the rest goes to :func:`service.aco.fleet.solve_fleet`,
-with the legs' shortest-path trees and per-edge weights w_e = t_e * delta * kappa /
-cap_e when routes can congest each other. After it, :func:`reroute` lets each leg take
-another path through the graph given the other routes' flow.
+with the legs' shortest-path trees and the weights w = t_e * delta * kappa / cap_e when
+routes can congest each other. Both live on the contracted graph: a chain's edges are
+always driven together, so its traversals are one count and its weight the sum of its
+edges' (exact: the induced congestion is linear in w for equal flows). After the
+search, :func:`reroute` lets each leg take another path given the other routes' flow.
 """
 
 from __future__ import annotations
@@ -15,10 +17,10 @@ import numpy as np
 
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
-from service.domain.graph import cheapest_path, tree_edges
+from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
-from service.planning.report import PlannedRoute, leg_paths
+from service.planning.report import PlannedRoute
 
 _EPS = 1e-9
 
@@ -70,10 +72,12 @@ def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[
     flows = None
     w = interaction_weights(problem, request)
     if w is not None:
-        g, paths = problem.graph, problem.paths
-        assert g is not None and paths is not None and problem.stop_nodes is not None
-        flows = (paths.predecessors.astype(np.int32), tree_edges(g, paths),
-                 np.arange(p, dtype=np.int32), problem.stop_nodes.astype(np.int32), w)
+        g, c, paths = problem.graph, problem.contracted, problem.paths
+        assert g is not None and c is not None and paths is not None
+        arrived = paths.pred >= 0
+        into = np.where(arrived, paths.pred, 0)
+        flows = (np.where(arrived, c.tail[into], -1).astype(np.int32), np.where(arrived, c.chain[into], -1).astype(np.int32),
+                 np.arange(p, dtype=np.int32), paths.nodes.astype(np.int32), c.per_chain(g, w))
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
                      end.astype(np.int32), cap, max_distance, flows)
     return data, unassigned
@@ -91,60 +95,56 @@ def reroute(
 
     With the others' flow O fixed, a leg's share of the plan cost along a path is the sum
     over its edges of l_e / (gamma * sc_ij) + con_e + 2 * w_e * O_e: its own handling and
-    congestion, and the congestion it adds to the others. That is a shortest path, so a
-    leg never gets worse (nor makes its route longer than ``max_distance``); legs are
-    revisited until none changes, at most ``rounds`` times and until ``deadline``
-    (``time.perf_counter()``).
+    congestion, and the congestion it adds to the others. That is a shortest path (on the
+    contracted graph, per chain), so a leg never gets worse (nor makes its route longer
+    than ``max_distance``); legs are revisited until none changes, at most ``rounds``
+    times and until ``deadline`` (``time.perf_counter()``).
     """
     w = interaction_weights(problem, request)
-    g = problem.graph
-    if w is None or g is None:
+    g, c, paths = problem.graph, problem.contracted, problem.paths
+    if w is None or g is None or c is None or paths is None:
         return routes
     gamma = request.cost_model.gamma
-    static = g.congestion(slice(None), g.edge_traffic)
-    paths = [list(leg_paths(problem, r) or []) if r.stops else [] for r in routes]
-    arcs = [[_arcs(g, nodes) for nodes in legs] for legs in paths]
-    n_edges = len(g.edge_length)
-    flow = np.array([np.bincount(g.arc_edge[np.concatenate(legs)], minlength=n_edges) if legs else
-                     np.zeros(n_edges, np.int64) for legs in arcs])
+    w_chain = c.per_chain(g, w)
+    legs = [[leg_super_arcs(c, paths, i, j) for i, j in zip(r.places[:-1], r.places[1:])] if r.stops else []
+            for r in routes]
+    flow = np.array([np.bincount(c.chain[np.concatenate(ls)], minlength=c.n_chains) if ls else
+                     np.zeros(c.n_chains, np.int64) for ls in legs])
     total = flow.sum(axis=0)
-    length = [float(sum(g.edge_length[g.arc_edge[leg]].sum() for leg in legs)) for legs in arcs]
+    length = [float(sum(c.length[leg].sum() for leg in ls)) for ls in legs]
+    changed_any = False
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
             for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.stops else ():
                 if time.perf_counter() > deadline:
-                    return _with_paths(routes, paths)
-                old = arcs[r][k]
-                others = total - flow[r]  # unchanged by r's own legs
+                    return _with_arcs(routes, legs, c) if changed_any else routes
+                old = legs[r][k]
+                others = (total - flow[r])[c.chain]  # unchanged by r's own legs
                 special = (_special(problem, i) + _special(problem, j)) / 2
-                arc_w = (g.edge_length / (gamma * special) + static + 2 * w * others)[g.arc_edge]
-                new_nodes = cheapest_path(g, arc_w, int(problem.stop_nodes[i]), int(problem.stop_nodes[j]),
-                                          limit=float(arc_w[old].sum()) - _EPS)
-                if new_nodes is None:
+                weight = c.length / (gamma * special) + c.congestion + 2 * w_chain[c.chain] * others
+                new = cheapest_super_arcs(c, weight, int(paths.nodes[i]), int(paths.nodes[j]),
+                                          limit=float(weight[old].sum()) - _EPS)
+                if new is None or len(new) == 0:
                     continue
-                new = _arcs(g, new_nodes)
-                longer = float(g.edge_length[g.arc_edge[new]].sum() - g.edge_length[g.arc_edge[old]].sum())
+                longer = float(c.length[new].sum() - c.length[old].sum())
                 if length[r] + longer > max_distance[r] + _EPS:
                     continue
-                np.subtract.at(flow[r], g.arc_edge[old], 1)
-                np.add.at(flow[r], g.arc_edge[new], 1)
-                np.subtract.at(total, g.arc_edge[old], 1)
-                np.add.at(total, g.arc_edge[new], 1)
-                arcs[r][k], paths[r][k], changed = np.asarray(new), new_nodes, True
+                np.subtract.at(flow[r], c.chain[old], 1)
+                np.add.at(flow[r], c.chain[new], 1)
+                np.subtract.at(total, c.chain[old], 1)
+                np.add.at(total, c.chain[new], 1)
+                legs[r][k], changed, changed_any = new, True, True
                 length[r] += longer
         if not changed:
             break
-    return _with_paths(routes, paths)
+    return _with_arcs(routes, legs, c) if changed_any else routes
 
 
-def _with_paths(routes: list[PlannedRoute], paths: list[list[list[int]]]) -> list[PlannedRoute]:
-    return [PlannedRoute(r.agv, r.places, paths[k] if r.stops else None) for k, r in enumerate(routes)]
+def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> list[PlannedRoute]:
+    return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.stops else None)
+            for k, r in enumerate(routes)]
 
 
 def _special(problem: Problem, place: int) -> float:
     return float(problem.cargo_tensor[place, 5]) if 0 < place < problem.n else cm.DEPOT_SPECIAL
-
-
-def _arcs(g, nodes: list[int]) -> np.ndarray:
-    return np.array([g.arc(u, v) for u, v in zip(nodes[:-1], nodes[1:])], dtype=np.int64)

@@ -33,6 +33,7 @@ from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
 from service.domain.problem import DEPOT, Problem, build_problem
 from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
 from service.planning import fleet
+from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
 
 log = logging.getLogger("service.planner")
@@ -293,6 +294,28 @@ def check_limits(settings: Settings, request: PlanRequest) -> None:
     for field, value, limit in bounds:
         if value is not None and value > limit:
             raise InvalidRequest("out_of_range", f"{value} exceeds the limit {limit}", field)
+
+
+def check_estimate(settings: Settings, request: PlanRequest) -> Estimate:
+    """What the plan would cost (:mod:`service.planning.estimate`), refused at once when
+    over a limit: memory (TooLarge) or a time limit its matrices alone would outlast
+    (InvalidRequest). A limit a little short still plans (the greedy tour, with a
+    warning): the slack is issue 12's 20 ms."""
+    e = estimate(request)
+    if e.memory_mb > settings.max_plan_memory_mb:
+        raise TooLarge(
+            "plan_too_large", f"the plan would need about {e.memory_mb:.0f} MB ({e.places} places over "
+            f"{e.nodes} graph nodes), over the limit of {settings.max_plan_memory_mb:.0f} MB "
+            "(NAHACO_MAX_PLAN_MEMORY_MB)", "cargo",
+        )
+    limit_ms = time_limit_ms(settings, request)
+    if limit_ms is not None and 1000 * e.matrix_seconds > limit_ms + 20:
+        raise InvalidRequest(
+            "time_limit_too_short", f"building the stop-to-stop costs alone takes about "
+            f"{1000 * e.matrix_seconds:.0f} ms ({e.places} places over {e.nodes} graph nodes), over the time "
+            f"limit of {limit_ms} ms by {1000 * e.matrix_seconds - limit_ms:.0f} ms", "solver.time_limit_ms",
+        )
+    return e
 
 
 def _stopped_by(result: Result | None, iterations: int | None, criteria: MultipleCriteria,

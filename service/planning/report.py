@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.domain import cost as cm
-from service.domain.problem import DEPOT, Problem
+from service.domain.problem import DEPOT, Problem, nodes_of
 from service.domain.schemas import (
     Leg,
     LegEdge,
@@ -30,32 +30,27 @@ from service.domain.schemas import (
 class PlannedRoute:
     """One AGV's route as places: its start, the cargo in visiting order, its end.
 
-    ``paths`` gives each leg's graph nodes where the plan chose them (re-routing around
-    the other routes' flow); None means every leg follows its shortest path.
+    ``arcs`` gives each leg's arcs of the warehouse graph where the plan chose them
+    (re-routing around the other routes' flow); None means every leg follows its
+    shortest path.
     """
 
     agv: NodeId
     places: list[int]
-    paths: list[list[int]] | None = None
+    arcs: list[np.ndarray] | None = None
 
     @property
     def stops(self) -> list[int]:
         return self.places[1:-1]
 
 
-def leg_paths(problem: Problem, route: PlannedRoute) -> list[list[int]] | None:
-    """Graph nodes of each leg of the route (None without a graph)."""
+def leg_arcs(problem: Problem, route: PlannedRoute) -> list[np.ndarray] | None:
+    """Warehouse-graph arcs of each leg of the route (None without a graph)."""
     if problem.graph is None:
         return None
-    if route.paths is not None:
-        return route.paths
-    return [problem.leg_nodes(i, j) for i, j in zip(route.places[:-1], route.places[1:])]
-
-
-def _leg_edges(problem: Problem, nodes: list[int]) -> list[int]:
-    g = problem.graph
-    assert g is not None
-    return [int(g.arc(u, v)) for u, v in zip(nodes[:-1], nodes[1:])]
+    if route.arcs is not None:
+        return route.arcs
+    return [problem.leg_arcs(i, j) for i, j in zip(route.places[:-1], route.places[1:])]
 
 
 def report(
@@ -68,8 +63,7 @@ def report(
     arcs: list[list[np.ndarray]] = []  # per route, per leg: arc indices
     own: list[np.ndarray] = []  # per route: traversals per request edge
     for r in moving:
-        paths = leg_paths(problem, r)
-        legs = [np.asarray(_leg_edges(problem, p), dtype=np.int64) for p in paths] if paths is not None else []
+        legs = leg_arcs(problem, r) or []
         arcs.append(legs)
         if g is not None:
             used = g.arc_edge[np.concatenate(legs)] if legs else np.zeros(0, np.int64)
@@ -78,10 +72,9 @@ def report(
 
     out: list[Route] = []
     for q, r in enumerate(moving):
-        paths = leg_paths(problem, r)
         legs = [
-            _leg(problem, request, r, k, i, j, paths[k] if paths else None,
-                 arcs[q][k] if paths else None, own[q] if own else None, total, kappa)
+            _leg(problem, request, r, k, i, j, arcs[q][k] if g is not None else None,
+                 own[q] if own else None, total, kappa)
             for k, (i, j) in enumerate(zip(r.places[:-1], r.places[1:]))
         ]
         cargo = [request.cargo[p - 1] for p in r.stops]
@@ -128,14 +121,15 @@ def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
     return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL
 
 
-def _leg(problem, request, route, k, i, j, nodes, leg_arcs, own, total, kappa) -> Leg:
+def _leg(problem, request, route, k, i, j, leg_arcs, own, total, kappa) -> Leg:
     last = k == len(route.places) - 2
     ends = dict(from_=_name(problem, route, i, False), to=_name(problem, route, j, last))
-    if nodes is None:
+    if leg_arcs is None:
         return Leg(**ends, path=None, edges=None, distance=float(problem.distance[i, j]),
                    handling=float(problem.handling[i, j]), congestion=float(problem.congestion[i, j]),
                    induced_congestion=0.0, cost=float(problem.cost[i, j]))
     g = problem.graph
+    nodes = nodes_of(g, leg_arcs, int(problem.stop_nodes[i]))
     e = g.arc_edge[leg_arcs]
     others = total[e] - own[e]  # an AGV does not congest itself
     traffic = cm.met_traffic(g.edge_traffic[e], others, kappa)

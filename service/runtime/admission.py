@@ -24,6 +24,7 @@ class Ticket:
 
     arrival: float
     deadline: float
+    memory_mb: float = 0.0  # the plan's estimated memory
     queued: bool = False  # admitted behind other plans (no worker was free)
     started: float | None = None
     id: int = field(default=0, compare=False)
@@ -36,7 +37,8 @@ class Admission:
     ``min_share`` of its time limit left: a plan started with a sliver of its budget
     would be answered late or poorly, and the client is better told at once."""
 
-    def __init__(self, workers: int, max_queue: int, history: int = 32, min_share: float = 0.5):
+    def __init__(self, workers: int, max_queue: int, history: int = 32, min_share: float = 0.5,
+                 memory_mb: float = float("inf")):
         if workers < 1 or max_queue < 0:
             raise ValueError(f"need workers >= 1 and max_queue >= 0, got {workers}, {max_queue}")
         self.workers = workers
@@ -47,6 +49,7 @@ class Admission:
         self._recent: deque[float] = deque(maxlen=history)  # seconds from start to finish
         self._open = True
         self.min_share = min_share
+        self.memory_mb = memory_mb  # estimated memory of all plans in flight together
 
     @property
     def is_open(self) -> bool:
@@ -71,7 +74,7 @@ class Admission:
                     "overloaded", f"all {self.capacity} planning places are taken", self._retry_after(now)
                 )
 
-    def admit(self, arrival: float, deadline: float) -> Ticket:
+    def admit(self, arrival: float, deadline: float, memory_mb: float = 0.0) -> Ticket:
         """A ticket for a plan arriving at ``arrival`` that must be done by ``deadline``.
 
         Raises
@@ -83,8 +86,14 @@ class Admission:
         """
         with self._lock:
             queued = self._decide(arrival, deadline)
+            held = sum(t.memory_mb for t in self._tickets.values())
+            if held + memory_mb > self.memory_mb:
+                raise Overloaded(
+                    "overloaded", f"the plans in flight hold about {held:.0f} MB; this one needs {memory_mb:.0f} MB "
+                    f"more, over the budget of {self.memory_mb:.0f} MB", self._retry_after(time.perf_counter()),
+                )
             self._next += 1
-            ticket = Ticket(arrival, deadline, queued=queued, id=self._next)
+            ticket = Ticket(arrival, deadline, memory_mb=memory_mb, queued=queued, id=self._next)
             self._tickets[ticket.id] = ticket
             return ticket
 

@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING
 
 from service.domain.errors import InvalidRequest, NotFound, ServiceError
 from service.domain.schemas import PlanJob, PlanJobRequest, PlanRequest
-from service.planning.planner import Progress, check_limits, time_limit_ms
+from service.planning.estimate import estimate
+from service.planning.planner import Progress, check_estimate, check_limits, time_limit_ms
 from service.runtime.jobstore import FINISHED, JobStore
 from service.runtime.webhooks import Deliverer, valid_secret
 
@@ -80,6 +81,7 @@ class Jobs:
     def submit(self, request: PlanJobRequest, job_id: str | None = None) -> dict:
         """Store a new job and queue it; raises TooLarge / InvalidRequest before queueing."""
         check_limits(self.settings, request)
+        check_estimate(self.settings, request)
         callback = None
         if request.callback is not None:
             secret = request.callback.secret or self.settings.webhook_secret
@@ -193,12 +195,13 @@ class Jobs:
     def _planning_place(self, request: PlanRequest, cancel: threading.Event):
         """Wait for a free planning place (never queue behind plans: a job waits here)."""
         admission = self.service.admission
+        memory = estimate(request).memory_mb
         while not cancel.is_set():
             if admission.in_flight < admission.workers:
                 now = time.perf_counter()
                 limit = (time_limit_ms(self.settings, request) or self.settings.max_time_limit_ms) / 1000.0
                 try:
-                    ticket = admission.admit(now, now + limit)
+                    ticket = admission.admit(now, now + limit, memory)
                 except ServiceError:
                     if not admission.is_open:
                         return None

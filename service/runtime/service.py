@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from service.config import Settings
 from service.domain.errors import DeadlineExceeded, Overloaded, ServiceError, TooLarge
 from service.domain.schemas import PlanRequest, PlanResponse
-from service.planning.planner import Planner, check_limits, deadline_of
+from service.planning.planner import Planner, check_estimate, check_limits, deadline_of
 from service.runtime import warmup
 from service.runtime.admission import Admission, Ticket
 from service.runtime.jobs import Jobs
@@ -47,7 +47,7 @@ class Service:
         self.store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
         self.planner = Planner(settings, self.store)
         self.pool = _planning_pool(settings.workers)
-        self.admission = Admission(settings.workers, settings.max_queue)
+        self.admission = self._admission()
         self._warm = threading.Event()
         self._draining = threading.Event()
         self._stopped = False
@@ -60,7 +60,7 @@ class Service:
         starts again with a fresh pool and queue (an app's lifespan may run twice)."""
         if self._stopped:
             self.pool = _planning_pool(self.settings.workers)
-            self.admission = Admission(self.settings.workers, self.settings.max_queue)
+            self.admission = self._admission()
             self._draining.clear()
             self._stopped = False
         self.store.reload()
@@ -75,6 +75,10 @@ class Service:
             threading.Thread(target=self._warmup, name="warmup", daemon=True).start()
         else:
             self._warm.set()
+
+    def _admission(self) -> Admission:
+        s = self.settings
+        return Admission(s.workers, s.max_queue, memory_mb=s.memory_budget_mb)
 
     def drain(self) -> None:
         """Graceful shutdown begins: not ready, nothing new admitted; plans in flight go on."""
@@ -164,7 +168,8 @@ class Service:
         m = self.metrics
         try:
             check_limits(self.settings, request)  # before it takes a place in the queue
-            ticket = self.admission.admit(arrival, deadline_of(self.settings, request, arrival))
+            cost = await asyncio.to_thread(check_estimate, self.settings, request)
+            ticket = self.admission.admit(arrival, deadline_of(self.settings, request, arrival), cost.memory_mb)
         except (TooLarge, Overloaded) as exc:
             m.rejections.labels("too_large" if isinstance(exc, TooLarge) else exc.code).inc()
             raise

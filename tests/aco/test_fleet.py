@@ -106,7 +106,7 @@ def test_incremental_flows_match_a_recount(congested):
     recount(data, s)
     assert local_search(data, s, x, nbr, custs, 20) > 0
     copy_sol(s, best, True)
-    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
+    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5, 0)
     for sol in (s, best):
         copy_sol(sol, check, True)
         recount(data, check)

@@ -113,3 +113,40 @@ def test_draining_refuses_plans_and_readiness(client):
     r = client.post("/v1/plans", json=tiny_request())
     assert r.status_code == 503 and r.json()["error"]["code"] == "shutting_down"
     assert "Retry-After" in r.headers
+
+
+def test_a_plan_over_the_memory_limit_is_refused_at_once_saying_by_how_much(tmp_path):
+    from service.instances import warehouse_request
+
+    settings = Settings(model_store=tmp_path, warmup=False, max_plan_memory_mb=5)
+    with TestClient(create_app(settings)) as c:
+        body = warehouse_request(400, 1, levels=4, aisles=20, slots=40, solver={"time_limit_ms": 2000})
+        r = c.post("/v1/plans", json=body)
+        err = r.json()["error"]
+        assert r.status_code == 413 and err["code"] == "plan_too_large" and err["field"] == "cargo"
+        assert "MB" in err["message"] and "over the limit of 5 MB" in err["message"]
+
+
+def test_a_time_limit_the_matrices_alone_outlast_is_422(client):
+    from service.instances import warehouse_request
+
+    body = warehouse_request(1500, 2, levels=4, aisles=40, slots=100, solver={"time_limit_ms": 30})
+    start = time.perf_counter()
+    r = client.post("/v1/plans", json=body)
+    err = r.json()["error"]
+    assert r.status_code == 422 and err["code"] == "time_limit_too_short", r.text
+    assert err["field"] == "solver.time_limit_ms" and "over the time limit of 30 ms by" in err["message"]
+    assert time.perf_counter() - start < 1.0  # refused before any search
+
+
+def test_admission_counts_the_memory_of_plans_in_flight():
+    from service.domain.errors import Overloaded
+    from service.runtime.admission import Admission
+
+    gate = Admission(workers=2, max_queue=2, memory_mb=1000)
+    now = time.perf_counter()
+    gate.start(gate.admit(now, now + 60, memory_mb=700))
+    with pytest.raises(Overloaded) as err:
+        gate.admit(now, now + 60, memory_mb=400)
+    assert "over the budget of 1000 MB" in err.value.message
+    gate.admit(now, now + 60, memory_mb=250)

@@ -1,0 +1,221 @@
+"""Graph contraction: chains of degree-2 nodes that hold no place become single arcs.
+
+The bays of an aisle between two picks are a chain: a search from every stop need not
+walk them one by one. A node is *kept* when a place (stop or AGV terminal) sits on it or
+it does not have exactly two neighbours; every maximal path between kept nodes through
+the others becomes one super-arc per direction it can be driven (every edge along it
+must allow that direction), carrying the sums of its arcs' length, congestion and
+routing weight, and the sequence of the original arcs it stands for. Both directions of
+a chain share one chain id: a traversal either way counts on the same edges, as flows do.
+
+Nothing is approximated: a shortest path on the contracted graph, expanded, is a
+shortest path on the original one, and the reported paths and per-edge figures are the
+original arcs'. With ``enabled`` False every node is kept (the original graph, as
+super-arcs of one arc each), which is how the tests compare the two.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from service.domain.graph import WarehouseGraph, dijkstra_places, dijkstra_to
+
+
+@dataclass(frozen=True)
+class Contracted:
+    """The contracted graph: kept nodes, super-arcs in CSR order, their original arcs."""
+
+    kept: np.ndarray  # (N',) int64 original node of each kept node
+    index: np.ndarray  # (N,) int64 kept index of each original node, -1 if contracted away
+    indptr: np.ndarray  # (N'+1,) int64 CSR over kept nodes
+    indices: np.ndarray  # (A',) int64 head (kept index) of each super-arc
+    tail: np.ndarray  # (A',) int64 tail (kept index) of each super-arc
+    weight: np.ndarray  # (A',) float64 routing weight: length + congestion
+    length: np.ndarray  # (A',) float64
+    congestion: np.ndarray  # (A',) float64
+    chain: np.ndarray  # (A',) int32 chain id, shared by the two directions of a chain
+    arc_ptr: np.ndarray  # (A'+1,) int64 original arcs of super-arc a: arcs[arc_ptr[a]:arc_ptr[a+1]]
+    arcs: np.ndarray  # (sum,) int64 original arc indices in travel order
+    n_chains: int
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.kept)
+
+    def expand(self, super_arcs: np.ndarray | list[int]) -> np.ndarray:
+        """Original arc indices of a sequence of super-arcs, in travel order."""
+        if len(super_arcs) == 0:
+            return np.zeros(0, np.int64)
+        return np.concatenate([self.arcs[self.arc_ptr[a]:self.arc_ptr[a + 1]] for a in super_arcs])
+
+    def chain_edges(self, graph: WarehouseGraph) -> tuple[np.ndarray, np.ndarray]:
+        """(chain id, request edge) for every original arc of one direction of each chain."""
+        first = np.full(self.n_chains, -1, np.int64)
+        order = np.arange(len(self.chain))[::-1]
+        first[self.chain[order]] = order  # one super-arc per chain (the lowest index)
+        rows, edges = [], []
+        for c, a in enumerate(first):
+            if a >= 0:
+                e = graph.arc_edge[self.arcs[self.arc_ptr[a]:self.arc_ptr[a + 1]]]
+                rows.append(np.full(len(e), c))
+                edges.append(e)
+        if not rows:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.concatenate(rows), np.concatenate(edges)
+
+    def per_chain(self, graph: WarehouseGraph, per_edge: np.ndarray) -> np.ndarray:
+        """(chains,) the sum of a per-request-edge figure over each chain's edges."""
+        rows, edges = self.chain_edges(graph)
+        return np.bincount(rows, weights=per_edge[edges], minlength=self.n_chains)
+
+
+def contract(graph: WarehouseGraph, places: np.ndarray, enabled: bool = True) -> Contracted:
+    """Contract ``graph`` keeping the nodes of ``places`` (original node indices)."""
+    n = graph.n_nodes
+    indptr = graph.weight.indptr.astype(np.int64)
+    indices = graph.weight.indices.astype(np.int64)
+    src = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    # Undirected neighbour lists (distinct neighbours, no self loops).
+    a, b = np.minimum(src, indices), np.maximum(src, indices)
+    pairs = np.unique(np.stack([a[a != b], b[a != b]], axis=1), axis=0) if len(a) else np.zeros((0, 2), np.int64)
+    u = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    v = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((v, u))
+    u, v = u[order], v[order]
+    nbr_ptr = np.zeros(n + 1, np.int64)
+    np.add.at(nbr_ptr, u + 1, 1)
+    nbr_ptr = np.cumsum(nbr_ptr)
+    keep = np.ones(n, np.bool_) if not enabled else (np.diff(nbr_ptr) != 2)
+    keep[np.asarray(places, dtype=np.int64)] = True
+    kept = np.flatnonzero(keep).astype(np.int64)
+    index = np.full(n, -1, np.int64)
+    index[kept] = np.arange(len(kept))
+    tails, heads, chain, arc_ptr, arcs, n_chains = _chains(
+        indptr, indices, nbr_ptr, v, keep, index, kept)
+    # Super-arcs in CSR order of their tails; their figures are sums over original arcs.
+    order = np.lexsort((heads, tails))
+    tails, heads, chain = tails[order], heads[order], chain[order]
+    lengths = np.diff(arc_ptr)[order]
+    starts = arc_ptr[:-1][order]
+    new_ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    new_arcs = np.concatenate([arcs[s:s + k] for s, k in zip(starts, lengths)]) if len(order) else arcs[:0]
+    owner = np.repeat(np.arange(len(order)), lengths)
+    w = graph.weight.data.astype(np.float64)
+    sums = lambda per_arc: np.bincount(owner, weights=per_arc[new_arcs], minlength=len(order))  # noqa: E731
+    csr_ptr = np.zeros(len(kept) + 1, np.int64)
+    np.add.at(csr_ptr, tails + 1, 1)
+    return Contracted(
+        kept=kept, index=index, indptr=np.cumsum(csr_ptr), indices=heads, tail=tails,
+        weight=sums(w), length=sums(graph.arc_length), congestion=sums(graph.arc_congestion),
+        chain=chain.astype(np.int32), arc_ptr=new_ptr, arcs=new_arcs, n_chains=int(n_chains),
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
+    for a in range(indptr[u], indptr[u + 1]):
+        if indices[a] == v:
+            return a
+    return -1
+
+
+@nb.njit(cache=True, nogil=True)
+def _chains(indptr, indices, nbr_ptr, nbr, keep, index, kept):  # pragma: no cover - compiled
+    """Walk every chain from a kept node to the next; emit a super-arc per drivable direction."""
+    n_arcs = indices.shape[0]
+    tails = np.empty(2 * n_arcs + 2, np.int64)
+    heads = np.empty(2 * n_arcs + 2, np.int64)
+    chain = np.empty(2 * n_arcs + 2, np.int64)
+    arc_ptr = np.zeros(2 * n_arcs + 3, np.int64)
+    arcs = np.empty(2 * n_arcs + 2, np.int64)
+    seq = np.empty(indptr.shape[0], np.int64)
+    n_super = 0
+    n_out = 0
+    n_chain = 0
+    for k in range(kept.shape[0]):
+        a = kept[k]
+        for q in range(nbr_ptr[a], nbr_ptr[a + 1]):
+            seq[0] = a
+            length = 1
+            prev = a
+            cur = nbr[q]
+            while not keep[cur]:  # degree 2: go on to the neighbour we did not come from
+                seq[length] = cur
+                length += 1
+                nxt = nbr[nbr_ptr[cur]]
+                if nxt == prev:
+                    nxt = nbr[nbr_ptr[cur] + 1]
+                prev = cur
+                cur = nxt
+            seq[length] = cur
+            length += 1
+            b = cur
+            # Each chain is met from both ends: take it from its lower end. A loop back to
+            # a (b == a) is never on a shortest path, and holds no place: drop it.
+            if b <= a:
+                continue
+            for direction in range(2):
+                ok = True
+                start = n_out
+                for i in range(length - 1):
+                    x = seq[i] if direction == 0 else seq[length - 1 - i]
+                    y = seq[i + 1] if direction == 0 else seq[length - 2 - i]
+                    arc = _arc(indptr, indices, x, y)
+                    if arc < 0:
+                        ok = False
+                        break
+                    arcs[n_out] = arc
+                    n_out += 1
+                if not ok:
+                    n_out = start
+                    continue
+                tails[n_super] = index[seq[0]] if direction == 0 else index[b]
+                heads[n_super] = index[b] if direction == 0 else index[seq[0]]
+                chain[n_super] = n_chain
+                n_super += 1
+                arc_ptr[n_super] = n_out
+            n_chain += 1
+    return tails[:n_super], heads[:n_super], chain[:n_super], arc_ptr[:n_super + 1], arcs[:n_out], n_chain
+
+
+@dataclass(frozen=True)
+class PlacePaths:
+    """Shortest paths (length + congestion) between places, over the contracted graph.
+
+    Row and column k belong to place k. ``pred`` is each source's tree: the super-arc
+    into every kept node (-1 at the source and where no path arrives)."""
+
+    distance: np.ndarray  # (P, P) float64 sum of arc lengths along the path
+    congestion: np.ndarray  # (P, P) float64 sum of arc congestion along the path
+    pred: np.ndarray  # (P, N') int32
+    nodes: np.ndarray  # (P,) int64 kept index of each place's node
+
+
+def place_paths(c: Contracted, place_nodes: np.ndarray) -> PlacePaths:
+    """A search from every place, keeping the place-to-place figures and the trees."""
+    nodes = c.index[np.asarray(place_nodes, dtype=np.int64)]
+    dist, con, pred = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, nodes, nodes)
+    return PlacePaths(distance=dist, congestion=con, pred=pred, nodes=nodes)
+
+
+def leg_super_arcs(c: Contracted, paths: PlacePaths, i: int, j: int) -> np.ndarray:
+    """Super-arcs of the leg place i -> place j along i's tree, in travel order."""
+    out = []
+    v = paths.nodes[j]
+    target = paths.nodes[i]
+    row = paths.pred[i]
+    while v != target:
+        a = int(row[v])
+        out.append(a)
+        v = c.tail[a]
+    return np.asarray(out[::-1], dtype=np.int64)
+
+
+def cheapest_super_arcs(c: Contracted, weight: np.ndarray, source: int, target: int, limit: float) -> np.ndarray | None:
+    """Super-arcs of a cheapest path between kept nodes under ``weight`` per super-arc,
+    or None when none costs less than ``limit``."""
+    arcs = dijkstra_to(c.indptr, c.indices, np.ascontiguousarray(weight, np.float64), source, target, limit)
+    return None if arcs.size == 0 and source != target else arcs
