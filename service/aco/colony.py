@@ -14,6 +14,7 @@ import numpy as np
 
 from service.aco.construct import construct_tours, nearest_neighbour
 from service.aco.local_search import iterated_local_search, local_search, tour_cost
+from service.aco.matrix import is_symmetric, normalised_power, top_k
 from service.aco.stop import StoppingCriterion, progress
 
 # Kicks run in chunks of this many, with a look at the clock between: one iteration of
@@ -71,27 +72,19 @@ def candidate_lists(score: np.ndarray, k: int, largest: bool) -> np.ndarray:
     """(n, k) int32: per row the k best columns by ``score``, best first, self excluded."""
     n = score.shape[0]
     k = max(1, min(k, n - 1))
-    s = score.astype(np.float64, copy=True)
-    if largest:
-        s = -s
-    np.fill_diagonal(s, np.inf)
-    part = np.argpartition(s, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(s, axis=1)[:, :k]
-    order = np.take_along_axis(s, part, axis=1).argsort(axis=1, kind="stable")
-    return np.take_along_axis(part, order, axis=1).astype(np.int32)
+    return top_k(np.ascontiguousarray(score, dtype=np.float64), k, largest)
 
 
-def _normalise_eta(eta: np.ndarray, beta: float) -> np.ndarray:
-    """eta ** beta, scaled to max 1, with infinite entries (zero-cost legs) capped."""
-    eta = np.asarray(eta, dtype=np.float64)
-    finite = np.isfinite(eta) & (eta > 0)
-    top = eta[finite].max() if finite.any() else 1.0
-    out = np.where(np.isfinite(eta), eta / top, 1e3)
-    out = np.clip(out, 1e-12, 1e3) ** beta
-    return np.maximum(out, 1e-300)
+def _normalise_eta(eta: np.ndarray | None, beta: float, cost: np.ndarray | None = None) -> np.ndarray:
+    """eta ** beta, scaled to max 1, with infinite entries (zero-cost legs) capped; eta
+    None is the expert heuristic 1 / cost (Eq. 7)."""
+    if eta is None:
+        return normalised_power(np.ascontiguousarray(cost, dtype=np.float64), float(beta), True)
+    return normalised_power(np.ascontiguousarray(eta, dtype=np.float64), float(beta), False)
 
 
 def _is_symmetric(cost: np.ndarray) -> bool:
-    return bool(np.allclose(cost, cost.T, rtol=1e-12, atol=1e-12))
+    return bool(is_symmetric(np.ascontiguousarray(cost, dtype=np.float64), 1e-12))
 
 
 class LocalSearch:
@@ -126,7 +119,7 @@ def _trivial(n: int, cost: np.ndarray) -> Result:
 
 def solve(
     cost: np.ndarray,
-    eta: np.ndarray,
+    eta: np.ndarray | None,
     params: ColonyParams,
     stop: StoppingCriterion,
     seed: int = 0,
@@ -139,7 +132,8 @@ def solve(
     cost
         (n, n) leg costs (Eq. 9), depot at 0; may be asymmetric.
     eta
-        (n, n) heuristic of Eq. 2 (the expert H of Eq. 7 or the network's output).
+        (n, n) heuristic of Eq. 2 (the network's output); None: the expert H of Eq. 7,
+        1 / cost.
     params
         Colony settings.
     stop
@@ -157,13 +151,13 @@ def solve(
     start = time.perf_counter()
     cost = np.ascontiguousarray(cost, dtype=np.float64)
     n = cost.shape[0]
-    if cost.shape != (n, n) or eta.shape != (n, n):
-        raise ValueError(f"cost and eta must be square and alike, got {cost.shape} and {eta.shape}")
+    if cost.shape != (n, n) or (eta is not None and eta.shape != (n, n)):
+        raise ValueError(f"cost and eta must be square and alike, got {cost.shape} and {getattr(eta, 'shape', None)}")
     if n <= 3:
         return _trivial(n, cost)
 
     rng = np.random.default_rng(seed)
-    eta_b = _normalise_eta(eta, params.beta)
+    eta_b = _normalise_eta(eta, params.beta, cost)
     cand = candidate_lists(eta_b, params.candidates, largest=True)
     ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)

@@ -100,7 +100,7 @@ def _ordered(s: Sol) -> tuple[float, float]:
 
 def solve_fleet(
     data: FleetData,
-    eta: np.ndarray,
+    eta: np.ndarray | None,
     params: FleetParams,
     stop: StoppingCriterion,
     seed: int = 0,
@@ -114,7 +114,7 @@ def solve_fleet(
     data
         The problem (places, vehicles, capacities, flows); see :func:`make_data`.
     eta
-        (M, M) heuristic of Eq. 2 over places (expert 1/cost, or the network's).
+        (M, M) heuristic of Eq. 2 over places (the network's); None: expert, 1 / cost.
     params
         Colony settings.
     stop
@@ -132,14 +132,14 @@ def solve_fleet(
     schedule = schedule or (lambda: progress(stop))
     start = time.perf_counter()
     m = data.cost.shape[0]
-    if eta.shape != (m, m):
+    if eta is not None and eta.shape != (m, m):
         raise ValueError(f"eta must be ({m}, {m}), got {eta.shape}")
     custs = np.flatnonzero(data.priority > 0).astype(np.int32)
     if custs.size == 0:
         return FleetResult(get_routes(data, new_sol(data)), [], 0.0, 0.0, 0, time.perf_counter() - start)
     rng = np.random.default_rng(seed)
 
-    eta_b = _normalise_eta(eta, params.beta)
+    eta_b = _normalise_eta(eta, params.beta, data.cost)
     cand = _customer_lists(-eta_b, custs, params.candidates)
     sym = data.cost + data.cost.T
     nbr = _customer_lists(sym, custs, params.neighbours)

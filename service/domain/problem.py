@@ -33,8 +33,7 @@ class Problem:
     cargo_tensor: np.ndarray  # (n, 6) float64
     distance: np.ndarray  # (P, P)
     congestion: np.ndarray  # (P, P)
-    handling: np.ndarray  # (P, P) 1/H of Eq. 7
-    cost: np.ndarray  # (P, P) Eq. 9 leg cost
+    cost: np.ndarray  # (P, P) Eq. 9 leg cost: handling + congestion
     graph: WarehouseGraph | None = None
     stop_nodes: np.ndarray | None = None  # (P,) graph node per place
     contracted: Contracted | None = None  # the graph the searches ran on
@@ -46,6 +45,12 @@ class Problem:
     def n(self) -> int:
         """Stops: the depot and the cargo."""
         return len(self.stop_ids)
+
+    @property
+    def handling(self) -> np.ndarray:
+        """(P, P) 1/H of Eq. 7, as cost - congestion (not kept: at 2,000 stops each such
+        matrix is 32 MB)."""
+        return self.cost - self.congestion
 
     @property
     def n_places(self) -> int:
@@ -71,8 +76,7 @@ class Problem:
             return self
         n = self.n
         return replace(
-            self, distance=self.distance[:n, :n], congestion=self.congestion[:n, :n],
-            handling=self.handling[:n, :n], cost=self.cost[:n, :n],
+            self, distance=self.distance[:n, :n], congestion=self.congestion[:n, :n], cost=self.cost[:n, :n],
             stop_nodes=self.stop_nodes[:n] if self.stop_nodes is not None else None,
             contracted=None, paths=None, agv_start=None, agv_end=None,
         )
@@ -213,7 +217,6 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         cargo_tensor=tensor,
         distance=distance,
         congestion=congestion,
-        handling=hand,
         cost=cm.leg_cost(hand, congestion),
         graph=graph,
         stop_nodes=place_nodes,

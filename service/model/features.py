@@ -76,7 +76,7 @@ def build(problem: Problem, k: int) -> Features:
         [
             problem.distance[src, dst] / (float(problem.distance[src, dst].mean()) or 1.0),
             problem.congestion[src, dst] / scale,
-            problem.handling[src, dst] / scale,
+            (cost - problem.congestion[src, dst]) / scale,  # handling, on the candidate legs only
             cost / scale,
             rel_h,
         ]

@@ -122,8 +122,9 @@ class Planner:
             model = self.models.get(opts.model_version)
 
         problem = build_problem(request)
-        eta = cm.expert_heuristic(problem.cost)
+        eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
+            eta = cm.expert_heuristic(problem.cost)
             eta[: problem.n, : problem.n] = model.heuristic(problem.stops())
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
 

@@ -125,8 +125,9 @@ def _leg(problem, request, route, k, i, j, leg_arcs, own, total, kappa) -> Leg:
     last = k == len(route.places) - 2
     ends = dict(from_=_name(problem, route, i, False), to=_name(problem, route, j, last))
     if leg_arcs is None:
+        con = float(problem.congestion[i, j])
         return Leg(**ends, path=None, edges=None, distance=float(problem.distance[i, j]),
-                   handling=float(problem.handling[i, j]), congestion=float(problem.congestion[i, j]),
+                   handling=float(problem.cost[i, j]) - con, congestion=con,
                    induced_congestion=0.0, cost=float(problem.cost[i, j]))
     g = problem.graph
     nodes = nodes_of(g, leg_arcs, int(problem.stop_nodes[i]))

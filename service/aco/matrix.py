@@ -1,0 +1,86 @@
+"""Compiled passes over the (n, n) matrices that allocate nothing beyond their result.
+
+At 2,000 stops every matrix is 32 MB; numpy's versions of these (argpartition, where,
+clip, allclose) made two to three temporaries of that size each.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, nogil=True)
+def top_k(score, k, largest):  # pragma: no cover - compiled
+    """(n, k) int32: per row the k best columns by ``score`` (largest or smallest), best
+    first, ties by column; the diagonal excluded."""
+    n = score.shape[0]
+    out = np.empty((n, k), np.int32)
+    vals = np.empty(k)
+    sign = -1.0 if largest else 1.0
+    for i in range(n):
+        size = 0
+        for j in range(n):
+            if j == i:
+                continue
+            v = sign * score[i, j]
+            if size < k:  # insertion into the sorted prefix
+                q = size
+                size += 1
+            elif v < vals[k - 1]:
+                q = k - 1
+            else:
+                continue
+            while q > 0 and vals[q - 1] > v:
+                vals[q] = vals[q - 1]
+                out[i, q] = out[i, q - 1]
+                q -= 1
+            vals[q] = v
+            out[i, q] = j
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _value(a, reciprocal):  # pragma: no cover - compiled
+    if not reciprocal:
+        return a
+    return 1.0 / a if a != 0.0 else np.inf
+
+
+@nb.njit(cache=True, nogil=True)
+def normalised_power(eta, beta, reciprocal=False):  # pragma: no cover - compiled
+    """eta ** beta after scaling to max 1, infinite entries (zero-cost legs) capped at 1e3,
+    all clipped to [1e-12, 1e3] first and at least 1e-300 after. With ``reciprocal`` the
+    matrix given is a cost and eta is 1 / cost (Eq. 7), never materialised."""
+    n, m = eta.shape
+    top = 0.0
+    for i in range(n):
+        for j in range(m):
+            x = _value(eta[i, j], reciprocal)
+            if np.isfinite(x) and x > top:
+                top = x
+    if top == 0.0:
+        top = 1.0
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            x = _value(eta[i, j], reciprocal)
+            y = x / top if np.isfinite(x) else 1e3
+            y = min(max(y, 1e-12), 1e3) ** beta
+            out[i, j] = max(y, 1e-300)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def is_symmetric(a, tol):  # pragma: no cover - compiled
+    """Whether a[i, j] == a[j, i] within tol + tol * |a[j, i]| everywhere (np.allclose's rule)."""
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            x = a[i, j]
+            y = a[j, i]
+            if x == y:
+                continue
+            if not abs(x - y) <= tol + tol * abs(y):
+                return False
+    return True
