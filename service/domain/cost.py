@@ -50,12 +50,17 @@ def handling(
     vanish (alpha or beta 0, every special 1) are skipped: on 1,000 stops each costs ms.
     """
     out = distance.copy()
+    # Pair means added as two broadcasts each: no (n, n) temporary (32 MB at 2,000 stops).
     if alpha and size.any():
-        out += alpha * pair_means(size)
+        out += (0.5 * alpha) * size[:, None]
+        out += (0.5 * alpha) * size[None, :]
     if beta and weight.any():
-        out += beta * pair_means(weight)
+        out += (0.5 * beta) * weight[:, None]
+        out += (0.5 * beta) * weight[None, :]
     if (special != 1.0).any():
-        out /= gamma * pair_means(special)
+        denominator = pair_means(special)
+        denominator *= gamma
+        out /= denominator
     elif gamma != 1.0:
         out /= gamma
     return out
@@ -76,9 +81,9 @@ def expert_heuristic(cost: np.ndarray) -> np.ndarray:
         return 1.0 / cost
 
 
-def leg_cost(handling_cost: np.ndarray, congestion: np.ndarray) -> np.ndarray:
-    """Eq. 9 per leg: 1/H_ij + Con_ij."""
-    return handling_cost + congestion
+def leg_cost(handling_cost: np.ndarray, congestion: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 9 per leg: 1/H_ij + Con_ij (into ``out``, which may be ``handling_cost``)."""
+    return np.add(handling_cost, congestion, out=out)
 
 
 def tour_cost(tour: np.ndarray, cost: np.ndarray) -> float:

@@ -217,7 +217,7 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         cargo_tensor=tensor,
         distance=distance,
         congestion=congestion,
-        cost=cm.leg_cost(hand, congestion),
+        cost=cm.leg_cost(hand, congestion, out=hand),  # in the handling's own buffer
         graph=graph,
         stop_nodes=place_nodes,
         contracted=contracted,
