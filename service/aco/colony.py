@@ -15,7 +15,7 @@ import numpy as np
 from service.aco.construct import construct_tours, nearest_neighbour
 from service.aco.local_search import iterated_local_search, local_search, tour_cost
 from service.aco.matrix import is_symmetric, normalised_power, top_k
-from service.aco.stop import StoppingCriterion, progress
+from service.aco.stop import StoppingCriterion, progress, remaining
 
 # Kicks run in chunks of this many, with a look at the clock between: one iteration of
 # n kicks takes 100 ms and more on 1,000 stops, longer than a small time limit.
@@ -162,13 +162,24 @@ def solve(
     ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
-    out_of_time = lambda: progress(stop) >= 1.0  # noqa: E731 - between steps of one iteration
+    # Between the steps of an iteration: stop when the clock has run out, or when it would
+    # run out during the next step, judged by how long the last such step took.
+    took = {"descent": 0.0, "kicks": 0.0}
+
+    def out_of_time(step: str | None = None) -> bool:
+        return progress(stop) >= 1.0 or (step is not None and remaining(stop) < took[step])
+
+    def timed(step: str, run):
+        t = time.perf_counter()
+        value = run()
+        took[step] = time.perf_counter() - t
+        return value
 
     # Anytime: a valid tour at once (nearest neighbour), then its descent, then the colony.
     best_tour = nearest_neighbour(cost, ls.cand if ls is not None else cand)
     best_cost, phase = float(tour_cost(best_tour, cost)), "greedy"
     if ls is not None and not out_of_time():
-        best_cost, phase = ls.descend(best_tour), "descent"
+        best_cost, phase = timed("descent", lambda: ls.descend(best_tour)), "descent"
     tau = np.ones((n, n))
     tau_max = tau_min = 1.0
     history: list[float] = []
@@ -182,19 +193,20 @@ def solve(
         costs = cost[tours, np.roll(tours, -1, axis=1)].sum(axis=1)
         if ls is not None:
             for a in np.argsort(costs)[: params.ls_ants]:
-                if out_of_time():
+                if out_of_time("descent"):
                     break
-                costs[a] = ls.descend(tours[a])
+                costs[a] = timed("descent", lambda: ls.descend(tours[a]))
         it_best = int(np.argmin(costs))
         it_tour, it_cost = tours[it_best], float(costs[it_best])
         if ls is not None and kicks > 0:
             if params.kick_best and iteration % params.kick_best == 0 and best_cost < it_cost:
                 it_tour, it_cost = best_tour.copy(), best_cost
             for done in range(0, kicks, _KICK_CHUNK):
-                if out_of_time():
+                if out_of_time("kicks"):
                     break
-                it_cost = ls.kick(it_tour, min(_KICK_CHUNK, kicks - done), params.max_segment,
-                                  int(rng.integers(2**31)))
+                seed_k = int(rng.integers(2**31))
+                it_cost = timed("kicks", lambda: ls.kick(it_tour, min(_KICK_CHUNK, kicks - done),
+                                                         params.max_segment, seed_k))
         if it_cost < best_cost - 1e-12:
             best_tour, best_cost, stale = it_tour.copy(), it_cost, 0
         else:

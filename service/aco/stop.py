@@ -12,6 +12,12 @@ class StoppingCriterion(Protocol):
         ...
 
 
+def remaining(stop: StoppingCriterion) -> float:
+    """Seconds left before ``stop``'s clock runs out (inf where it has none)."""
+    left = getattr(stop, "remaining", None)
+    return left() if left is not None else float("inf")
+
+
 def progress(stop: StoppingCriterion) -> float:
     """How far the search is towards ``stop``, in [0, 1] (0 where it cannot tell).
 
@@ -128,3 +134,6 @@ class MultipleCriteria:
 
     def progress(self) -> float:
         return max(progress(c) for c in self.criteria)
+
+    def remaining(self) -> float:
+        return min(remaining(c) for c in self.criteria)
