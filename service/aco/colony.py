@@ -20,6 +20,7 @@ from service.aco.stop import StoppingCriterion, progress, remaining
 # Kicks run in chunks of this many, with a look at the clock between: one iteration of
 # n kicks takes 100 ms and more on 1,000 stops, longer than a small time limit.
 _KICK_CHUNK = 64
+_NO_TOUR = np.empty(0, np.int32)
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,10 @@ class ColonyParams:
     # the iteration's best): alternating lets iterated local search deepen the best
     # tour while the ants keep bringing new starts (see bench/RESULTS.md).
     kick_best: int = 2
+    # A kick's result is kept while the tour stays within accept x the mean arc of the
+    # best one (the best is always kept): the walk gets past local optima that a
+    # better-only rule keeps restarting from (see bench/RESULTS.md).
+    accept: float = 0.3
     p_best: float = 0.05  # MMAS: sets tau_min relative to tau_max
     restart_after: int = 30  # iterations without improvement before the pheromone resets
 
@@ -51,6 +56,8 @@ class ColonyParams:
             raise ValueError(f"candidates must be >= 1, got {self.candidates}")
         if self.ls_ants < 0 or self.kick_best < 0:
             raise ValueError(f"ls_ants and kick_best must be >= 0, got {self.ls_ants}, {self.kick_best}")
+        if self.accept < 0.0:
+            raise ValueError(f"accept must be >= 0, got {self.accept}")
         if not 0.0 < self.p_best < 1.0:
             raise ValueError(f"p_best must be in (0, 1), got {self.p_best}")
 
@@ -97,12 +104,14 @@ class LocalSearch:
         self.cand = candidate_lists(cost, k, largest=False)
         self.cand_in = candidate_lists(cost.T, k, largest=False) if self.asym else self.cand
 
-    def descend(self, tour: np.ndarray) -> float:
-        return local_search(tour, self.cost, self.cand, self.cand_in, self.asym)
+    def descend(self, tour: np.ndarray, near: np.ndarray | None = None) -> float:
+        """Descend ``tour`` in place; ``near``: a local optimum it shares most arcs with."""
+        ref = _NO_TOUR if near is None else near
+        return local_search(tour, self.cost, self.cand, self.cand_in, self.asym, ref)
 
-    def kick(self, tour: np.ndarray, kicks: int, max_segment: int, seed: int) -> float:
+    def kick(self, tour: np.ndarray, kicks: int, max_segment: int, seed: int, accept: float) -> float:
         return iterated_local_search(
-            tour, self.cost, self.cand, self.cand_in, self.asym, kicks, max_segment, seed
+            tour, self.cost, self.cand, self.cand_in, self.asym, kicks, max_segment, seed, accept
         )
 
 
@@ -164,15 +173,17 @@ def solve(
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
     # Between the steps of an iteration: stop when the clock has run out, or when it would
     # run out during the next step, judged by how long the last such step took.
-    took = {"descent": 0.0, "kicks": 0.0}
+    # Kicks are timed per kick and run in chunks that start at _KICK_CHUNK.
+    took = {"descent": 0.0, "kick": 0.0}
+    chunk = _KICK_CHUNK
 
-    def out_of_time(step: str | None = None) -> bool:
-        return progress(stop) >= 1.0 or (step is not None and remaining(stop) < took[step])
+    def out_of_time(step: str | None = None, times: int = 1) -> bool:
+        return progress(stop) >= 1.0 or (step is not None and remaining(stop) < took[step] * times)
 
-    def timed(step: str, run):
+    def timed(step: str, run, times: int = 1):
         t = time.perf_counter()
         value = run()
-        took[step] = time.perf_counter() - t
+        took[step] = (time.perf_counter() - t) / times
         return value
 
     # Anytime: a valid tour at once (nearest neighbour), then its descent, then the colony.
@@ -180,6 +191,7 @@ def solve(
     best_cost, phase = float(tour_cost(best_tour, cost)), "greedy"
     if ls is not None and not out_of_time():
         best_cost, phase = timed("descent", lambda: ls.descend(best_tour)), "descent"
+    best_local = phase == "descent"  # a local optimum: ants near it descend from their changes
     tau = np.ones((n, n))
     tau_max = tau_min = 1.0
     history: list[float] = []
@@ -191,24 +203,36 @@ def solve(
         # Eq. 2: ants build tours on tau * eta^beta.
         tours = construct_tours(tau, eta_b, cand, params.n_ants, int(rng.integers(2**31)))
         costs = cost[tours, np.roll(tours, -1, axis=1)].sum(axis=1)
+        descended = set()
         if ls is not None:
+            near = best_tour if best_local else None
             for a in np.argsort(costs)[: params.ls_ants]:
                 if out_of_time("descent"):
                     break
-                costs[a] = timed("descent", lambda: ls.descend(tours[a]))
+                costs[a] = timed("descent", lambda: ls.descend(tours[a], near))
+                descended.add(int(a))
         it_best = int(np.argmin(costs))
         it_tour, it_cost = tours[it_best], float(costs[it_best])
+        it_local = it_best in descended
         if ls is not None and kicks > 0:
             if params.kick_best and iteration % params.kick_best == 0 and best_cost < it_cost:
                 it_tour, it_cost = best_tour.copy(), best_cost
-            for done in range(0, kicks, _KICK_CHUNK):
-                if out_of_time("kicks"):
+            done = 0
+            while done < kicks:
+                size = min(chunk, kicks - done)
+                if out_of_time("kick", size):
                     break
                 seed_k = int(rng.integers(2**31))
-                it_cost = timed("kicks", lambda: ls.kick(it_tour, min(_KICK_CHUNK, kicks - done),
-                                                         params.max_segment, seed_k))
+                it_cost = timed("kick", lambda: ls.kick(it_tour, size, params.max_segment, seed_k,
+                                                        params.accept), size)
+                done += size
+                it_local = True
+                # Larger chunks while they stay small beside the time left: each call
+                # starts its acceptance walk from the best tour again.
+                if 16 * took["kick"] * chunk < remaining(stop):
+                    chunk *= 2
         if it_cost < best_cost - 1e-12:
-            best_tour, best_cost, stale = it_tour.copy(), it_cost, 0
+            best_tour, best_cost, best_local, stale = it_tour.copy(), it_cost, it_local, 0
         else:
             stale += 1
         history.append(best_cost)
@@ -251,6 +275,7 @@ def solve_ils(
     candidates: int = 12,
     kicks_per_round: int = -1,
     max_segment: int = 50,
+    accept: float = 0.3,
 ) -> Result:
     """The engine's local search alone, as iterated local search (no colony).
 
@@ -274,7 +299,7 @@ def solve_ils(
     kicks = n if kicks_per_round < 0 else kicks_per_round
     while True:
         rounds += 1
-        best = ls.kick(tour, kicks, max_segment, int(rng.integers(2**31)))
+        best = ls.kick(tour, kicks, max_segment, int(rng.integers(2**31)), accept)
         history.append(best)
         if stop(best):
             break

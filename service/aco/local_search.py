@@ -240,8 +240,137 @@ def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # prag
 
 
 @nb.njit(cache=True, nogil=True)
-def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pragma: no cover
-    """Apply improving moves until no active stop has one. Returns the total delta."""
+def _left(t, pos, x, y):  # pragma: no cover
+    """Position p of the tour edge {x, y}: t[p], t[p + 1] are x and y in some order."""
+    n = t.shape[0]
+    return pos[x] if t[(pos[x] + 1) % n] == y else pos[y]
+
+
+@nb.njit(cache=True, nogil=True)
+def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
+    """Remove the tour edges {t1,t2}, {t3,t4}, {t5,t6}, add {t2,t3}, {t4,t5}, {t6,t1} if
+    that leaves one cycle (True, applied) and not otherwise (False, untouched).
+
+    The removed edges cut the tour into three runs A, B, C (in tour order, C ending at the
+    first cut); from the end of C the new edges are followed: a valid move visits A and B
+    before it comes back to C. The runs after C are rewritten in their new order and
+    orientation (symmetric costs: orientation changes no cost)."""
+    n = t.shape[0]
+    p1 = _left(t, pos, t1, t2)
+    p2 = _left(t, pos, t3, t4)
+    p3 = _left(t, pos, t5, t6)
+    if p1 == p2 or p2 == p3 or p1 == p3:
+        return False
+    # Sort the cuts, rotating so that p1 is the first.
+    q2 = (p2 - p1) % n
+    q3 = (p3 - p1) % n
+    if q2 > q3:
+        p2, p3 = p3, p2
+    # Runs by positions: A = p1+1..p2, B = p2+1..p3, C = p3+1..p1.
+    a0 = t[(p1 + 1) % n]
+    a1 = t[p2]
+    b0 = t[(p2 + 1) % n]
+    b1 = t[p3]
+    c0 = t[(p3 + 1) % n]
+    c1 = t[p1]
+    # New edges as a partner map over the six endpoints.
+    ends = np.array([t1, t2, t3, t4, t5, t6])
+    partner = np.array([t6, t3, t2, t5, t4, t1])
+    # Follow from c1: its partner starts the next run.
+    x = c1
+    order_run = np.empty(2, np.int64)
+    order_rev = np.empty(2, np.bool_)
+    for step in range(2):
+        y = -1
+        for q in range(6):
+            if ends[q] == x:
+                y = partner[q]
+        if y == a0 or y == a1:
+            if step == 1 and order_run[0] == 0:
+                return False
+            order_run[step] = 0
+            order_rev[step] = y == a1
+            x = a0 if y == a1 else a1
+        elif y == b0 or y == b1:
+            if step == 1 and order_run[0] == 1:
+                return False
+            order_run[step] = 1
+            order_rev[step] = y == b1
+            x = b0 if y == b1 else b1
+        else:
+            return False  # back to C before visiting both runs: two cycles
+    # The last run's far end must lead back to c0.
+    back = -1
+    for q in range(6):
+        if ends[q] == x:
+            back = partner[q]
+    if back != c0:
+        return False
+    # Rewrite positions p1+1 .. p3 as the two runs in their new order.
+    la = (p2 - p1) % n
+    lb = (p3 - p2) % n
+    k = 0
+    for step in range(2):
+        start = (p1 + 1) % n if order_run[step] == 0 else (p2 + 1) % n
+        length = la if order_run[step] == 0 else lb
+        for r in range(length):
+            q = (start + (length - 1 - r)) % n if order_rev[step] else (start + r) % n
+            buf[k] = t[q]
+            k += 1
+    for r in range(k):
+        q = (p1 + 1 + r) % n
+        t[q] = buf[r]
+        pos[buf[r]] = q
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
+    """A sequential 3-opt move from stop a (LK to depth 3, symmetric costs): break {t1,t2},
+    join {t2,t3} with t3 a neighbour of t2, break {t3,t4}, join {t4,t5} with t5 a
+    neighbour of t4, break {t5,t6}, close {t6,t1}; each partial gain must stay positive."""
+    n = t.shape[0]
+    k = min(cand.shape[1], 8)
+    t1 = a
+    for s2 in range(2):
+        t2 = t[(pos[t1] + 1) % n] if s2 == 0 else t[(pos[t1] - 1) % n]
+        g0 = cost[t1, t2]
+        for r3 in range(k):
+            t3 = cand[t2, r3]
+            g1 = g0 - cost[t2, t3]
+            if g1 <= _EPS:
+                break
+            if t3 == t1:
+                continue
+            for s4 in range(2):
+                t4 = t[(pos[t3] + 1) % n] if s4 == 0 else t[(pos[t3] - 1) % n]
+                if t4 == t1 or t4 == t2:
+                    continue
+                g2 = g1 + cost[t3, t4]
+                for r5 in range(k):
+                    t5 = cand[t4, r5]
+                    g3 = g2 - cost[t4, t5]
+                    if g3 <= _EPS:
+                        break
+                    if t5 == t1 or t5 == t2 or t5 == t3:
+                        continue
+                    for s6 in range(2):
+                        t6 = t[(pos[t5] + 1) % n] if s6 == 0 else t[(pos[t5] - 1) % n]
+                        if t6 == t1 or t6 == t2 or t6 == t3 or t6 == t4:
+                            continue
+                        gain = g3 + cost[t5, t6] - cost[t6, t1]
+                        if gain > _EPS and _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):
+                            for x in (t1, t2, t3, t4, t5, t6):
+                                _push(x, queue, inq, state)
+                            return -gain
+    return 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf):  # pragma: no cover
+    """Apply improving moves until no active stop has one. Returns the total delta.
+
+    ``buf`` is (n,) int32 scratch for the 3-opt move."""
     n = t.shape[0]
     total = 0.0
     while state[1] > 0:
@@ -254,6 +383,8 @@ def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pra
             d = _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
         if d == 0.0:
             d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
+        if d == 0.0 and not asym:
+            d = _lk3(a, t, pos, cost, cand, buf, queue, inq, state)
         total += d
     return total
 
@@ -269,9 +400,11 @@ def tour_cost(t, cost):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def local_search(t, cost, cand, cand_in, asym):  # pragma: no cover
+def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
     """Descend from tour t (modified in place) to a 2-opt/Or-opt local optimum.
 
+    ``ref``: a local optimum t was built near (an ant's tour near the best), and only
+    the stops on arcs it lacks start the descent; an empty array: every stop does.
     Returns the new tour cost. Never worsens the tour: only improving moves apply.
     """
     n = t.shape[0]
@@ -287,20 +420,35 @@ def local_search(t, cost, cand, cand_in, asym):  # pragma: no cover
     queue = np.empty(n, np.int32)
     inq = np.zeros(n, np.bool_)
     state = np.zeros(2, np.int64)
-    for k in range(n):
-        _push(t[k], queue, inq, state)
-    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
+    if ref.shape[0] == n:
+        # Only stops with an arc the reference tour (a local optimum) lacks can start
+        # an improving move the reference had not already made.
+        nxt = np.empty(n, np.int32)
+        for k in range(n):
+            nxt[ref[k]] = ref[(k + 1) % n]
+        for k in range(n):
+            a = t[k]
+            b = t[(k + 1) % n]
+            if nxt[a] != b and (asym or nxt[b] != a):
+                _push(a, queue, inq, state)
+                _push(b, queue, inq, state)
+    else:
+        for k in range(n):
+            _push(t[k], queue, inq, state)
+    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32))
     return tour_cost(t, cost)
 
 
 @nb.njit(cache=True, nogil=True)
-def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed):  # pragma: no cover
-    """Local double-bridge kicks, each followed by local search; keep improvements.
+def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed, accept):  # pragma: no cover
+    """Local double-bridge kicks, each followed by local search.
 
     ``t`` must be a local optimum on entry (run :func:`local_search` first); it is
     replaced by the best tour found. A kick swaps two adjacent runs of at most
     ``max_segment`` stops, [A B] -> [B A]: a double bridge that keeps arc directions.
-    Returns the best cost.
+    The walk goes on from a kicked tour while it costs less than the best plus
+    ``accept`` mean arcs (best / n); otherwise it returns to where it was. 0: improvements
+    only. Returns the best cost.
     """
     n = t.shape[0]
     best_cost = tour_cost(t, cost)
@@ -308,6 +456,9 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
         return best_cost
     np.random.seed(seed)
     best = t.copy()
+    cur = t.copy()
+    cur_cost = best_cost
+    thr = accept * best_cost / n
     pos = np.empty(n, np.int32)
     for k in range(n):
         pos[t[k]] = k
@@ -319,6 +470,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
     inq = np.zeros(n, np.bool_)
     state = np.zeros(2, np.int64)
     seg = max(1, min(max_segment, (n - 2) // 2))
+    buf = np.empty(n, np.int32)
     for _ in range(kicks):
         i = np.random.randint(n)
         l1 = 1 + np.random.randint(seg)
@@ -338,12 +490,15 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
             _prefix(t, cost, F, B)
         for c in (x, y, ca0, cae, cb0, cbe):
             _push(c, queue, inq, state)
-        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
-        if delta < -_EPS:
-            best_cost += delta
-            best[:] = t
+        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf)
+        if delta < -_EPS or (thr > 0.0 and cur_cost + delta < best_cost + thr):
+            cur_cost += delta
+            cur[:] = t
+            if cur_cost < best_cost - _EPS:
+                best_cost = cur_cost
+                best[:] = t
         else:
-            t[:] = best
+            t[:] = cur
             for k in range(n):
                 pos[t[k]] = k
             if asym:

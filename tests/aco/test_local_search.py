@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.aco.colony import LocalSearch
-from service.aco.local_search import tour_cost
+from service.aco.local_search import _three_opt_move, tour_cost
 
 
 def _matrix(n: int, seed: int, asym: bool) -> np.ndarray:
@@ -43,12 +43,60 @@ def test_descend_never_worsens_and_reports_true_cost(n, seed, asym):
 
 
 @settings(max_examples=25, deadline=None)
-@given(n=st.integers(8, 60), seed=st.integers(0, 10_000), asym=st.booleans())
-def test_kicks_keep_a_permutation_and_never_worsen(n, seed, asym):
-    """Iterated local search returns a permutation no worse than its start."""
+@given(n=st.integers(8, 60), seed=st.integers(0, 10_000), asym=st.booleans(),
+       accept=st.sampled_from([0.0, 0.3, 2.0]))
+def test_kicks_keep_a_permutation_and_never_worsen(n, seed, asym, accept):
+    """Iterated local search returns a permutation no worse than its start, also when
+    its walk may go on from worse tours."""
     c, ls, tour = _start(n, seed, asym)
     start = ls.descend(tour)
-    _assert_valid(tour, ls.kick(tour, 200, 10, seed), c, start)
+    _assert_valid(tour, ls.kick(tour, 200, 10, seed, accept), c, start)
+
+
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(8, 60), seed=st.integers(0, 10_000), asym=st.booleans(), swaps=st.integers(1, 6))
+def test_descent_near_a_local_optimum(n, seed, asym, swaps):
+    """A tour a few changes away from a local optimum, descended from its changes only,
+    is a valid tour no worse than it was."""
+    c, ls, ref = _start(n, seed, asym)
+    ls.descend(ref)
+    tour = ref.copy()
+    rng = np.random.default_rng(seed)
+    for _ in range(swaps):
+        i, j = rng.integers(n, size=2)
+        tour[i], tour[j] = tour[j], tour[i]
+    _assert_valid(tour, ls.descend(tour, near=ref), c, tour_cost(tour, c))
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(8, 40), seed=st.integers(0, 10_000), data=st.data())
+def test_three_opt_move_is_exact_or_refused(n, seed, data):
+    """Break three tour edges, labelled in any order and orientation, and join t2-t3,
+    t4-t5, t6-t1: either one tour with exactly those edges changed, or a refusal that
+    leaves the tour as it was."""
+    c = _matrix(n, seed, False)
+    rng = np.random.default_rng(seed)
+    t = rng.permutation(n).astype(np.int32)
+    pos = np.empty(n, np.int32)
+    pos[t] = np.arange(n, dtype=np.int32)
+    cuts = data.draw(st.lists(st.integers(0, n - 1), min_size=3, max_size=3, unique=True))
+    ends = []
+    for p in data.draw(st.permutations(cuts)):
+        a, b = int(t[p]), int(t[(p + 1) % n])
+        ends += [a, b] if data.draw(st.booleans()) else [b, a]
+    t1, t2, t3, t4, t5, t6 = ends
+    before = t.copy()
+    old = tour_cost(t, c)
+    moved = _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, np.empty(n, np.int32))
+    if not moved:
+        assert np.array_equal(t, before)
+        return
+    assert sorted(t.tolist()) == list(range(n))
+    assert np.array_equal(pos[t], np.arange(n))
+    gain = c[t1, t2] + c[t3, t4] + c[t5, t6] - c[t2, t3] - c[t4, t5] - c[t6, t1]
+    assert abs(tour_cost(t, c) - (old - gain)) < 1e-9
+    edges = {frozenset((int(t[k]), int(t[(k + 1) % n]))) for k in range(n)}
+    assert {frozenset((t2, t3)), frozenset((t4, t5)), frozenset((t6, t1))} <= edges
 
 
 def test_asymmetric_local_optimum_beats_random_starts():
