@@ -219,7 +219,9 @@ def solve(
                 it_tour, it_cost = best_tour.copy(), best_cost
             done = 0
             while done < kicks:
-                size = min(chunk, kicks - done)
+                # Until a kick has been timed, a first few: a kick can cost far more
+                # than a descent step suggests (the first ones on a fresh ant's tour).
+                size = min(chunk if took["kick"] > 0.0 else 8, kicks - done)
                 if out_of_time("kick", size):
                     break
                 seed_k = int(rng.integers(2**31))

@@ -420,19 +420,25 @@ def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
     queue = np.empty(n, np.int32)
     inq = np.zeros(n, np.bool_)
     state = np.zeros(2, np.int64)
+    changed = n
     if ref.shape[0] == n:
         # Only stops with an arc the reference tour (a local optimum) lacks can start
-        # an improving move the reference had not already made.
+        # an improving move the reference had not already made; near enough to it, the
+        # rest are left alone. Far from it (a quarter of the arcs new) they are not: the
+        # moves left undone would fall on the kicks that follow, a chunk of them taking
+        # as long as a whole descent.
         nxt = np.empty(n, np.int32)
         for k in range(n):
             nxt[ref[k]] = ref[(k + 1) % n]
+        changed = 0
         for k in range(n):
             a = t[k]
             b = t[(k + 1) % n]
             if nxt[a] != b and (asym or nxt[b] != a):
+                changed += 1
                 _push(a, queue, inq, state)
                 _push(b, queue, inq, state)
-    else:
+    if 4 * changed > n:
         for k in range(n):
             _push(t[k], queue, inq, state)
     _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32))
