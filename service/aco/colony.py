@@ -35,7 +35,9 @@ class ColonyParams:
     local_search: bool = True
     ls_ants: int = 2  # best ants of each iteration that get local search
     ils_kicks: int = -1  # double-bridge kicks on each iteration's best; -1: n
-    max_segment: int = 50  # longest run a kick moves
+    # Longest run a kick moves; -1: a tenth of the stops, at least 50 (on 1,000 uniform
+    # stops 100 beats 50; on warehouses of up to 500 stops longer runs lose).
+    max_segment: int = -1
     # Every kick_best-th iteration the kicks go to the best-so-far tour (when it beats
     # the iteration's best): alternating lets iterated local search deepen the best
     # tour while the ants keep bringing new starts (see bench/RESULTS.md).
@@ -56,6 +58,8 @@ class ColonyParams:
             raise ValueError(f"candidates must be >= 1, got {self.candidates}")
         if self.ls_ants < 0 or self.kick_best < 0:
             raise ValueError(f"ls_ants and kick_best must be >= 0, got {self.ls_ants}, {self.kick_best}")
+        if self.max_segment != -1 and self.max_segment < 1:
+            raise ValueError(f"max_segment must be >= 1 or -1, got {self.max_segment}")
         if self.accept < 0.0:
             raise ValueError(f"accept must be >= 0, got {self.accept}")
         if not 0.0 < self.p_best < 1.0:
@@ -115,6 +119,11 @@ class LocalSearch:
         )
 
 
+def kick_segment(n: int, max_segment: int) -> int:
+    """The longest run a kick moves on n stops; ``max_segment`` -1: n / 10, at least 50."""
+    return max(50, n // 10) if max_segment < 0 else max_segment
+
+
 def _rotate_to_depot(tour: np.ndarray) -> np.ndarray:
     return np.roll(tour, -int(np.flatnonzero(tour == 0)[0])).astype(np.int32)
 
@@ -171,6 +180,7 @@ def solve(
     ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
+    segment = kick_segment(n, params.max_segment)
     # Between the steps of an iteration: stop when the clock has run out, or when it would
     # run out during the next step, judged by how long the last such step took.
     # Kicks are timed per kick and run in chunks that start at _KICK_CHUNK.
@@ -225,7 +235,7 @@ def solve(
                 if out_of_time("kick", size):
                     break
                 seed_k = int(rng.integers(2**31))
-                it_cost = timed("kick", lambda: ls.kick(it_tour, size, params.max_segment, seed_k,
+                it_cost = timed("kick", lambda: ls.kick(it_tour, size, segment, seed_k,
                                                         params.accept), size)
                 done += size
                 it_local = True
@@ -276,7 +286,7 @@ def solve_ils(
     seed: int = 0,
     candidates: int = 12,
     kicks_per_round: int = -1,
-    max_segment: int = 50,
+    max_segment: int = -1,
     accept: float = 0.3,
 ) -> Result:
     """The engine's local search alone, as iterated local search (no colony).
@@ -301,7 +311,7 @@ def solve_ils(
     kicks = n if kicks_per_round < 0 else kicks_per_round
     while True:
         rounds += 1
-        best = ls.kick(tour, kicks, max_segment, int(rng.integers(2**31)), accept)
+        best = ls.kick(tour, kicks, kick_segment(n, max_segment), int(rng.integers(2**31)), accept)
         history.append(best)
         if stop(best):
             break

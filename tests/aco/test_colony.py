@@ -91,7 +91,7 @@ def test_candidate_lists_exclude_self_and_sort():
     np.testing.assert_array_equal(candidate_lists(s, 2, largest=False), [[2, 3], [0, 3], [0, 1], [0, 1]])
 
 
-@pytest.mark.parametrize("bad", [{"n_ants": 0}, {"rho": 1.0}, {"candidates": 0}, {"p_best": 0.0}, {"kick_best": -1}, {"accept": -0.1}])
+@pytest.mark.parametrize("bad", [{"n_ants": 0}, {"rho": 1.0}, {"candidates": 0}, {"p_best": 0.0}, {"kick_best": -1}, {"accept": -0.1}, {"max_segment": 0}])
 def test_params_refuse_bad_values(bad):
     with pytest.raises(ValueError):
         ColonyParams(**bad)
