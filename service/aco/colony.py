@@ -241,7 +241,7 @@ def solve(
                 it_local = True
                 # Larger chunks while they stay small beside the time left: each call
                 # starts its acceptance walk from the best tour again.
-                if 16 * took["kick"] * chunk < remaining(stop):
+                if 64 * took["kick"] * chunk < remaining(stop):
                     chunk *= 2
         if it_cost < best_cost - 1e-12:
             best_tour, best_cost, best_local, stale = it_tour.copy(), it_cost, it_local, 0
