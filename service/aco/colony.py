@@ -35,8 +35,8 @@ class ColonyParams:
     local_search: bool = True
     ls_ants: int = 2  # best ants of each iteration that get local search
     ils_kicks: int = -1  # double-bridge kicks on each iteration's best; -1: n
-    # Longest run a kick moves; -1: a tenth of the stops, at least 50 (on 1,000 uniform
-    # stops 100 beats 50; on warehouses of up to 500 stops longer runs lose).
+    # Longest run a kick moves; -1: a tenth of the stops, at least 50, given a second
+    # (on 1,000 uniform stops 100 beats 50; on warehouses of up to 500 longer runs lose).
     max_segment: int = -1
     # Every kick_best-th iteration the kicks go to the best-so-far tour (when it beats
     # the iteration's best): alternating lets iterated local search deepen the best
@@ -119,9 +119,14 @@ class LocalSearch:
         )
 
 
-def kick_segment(n: int, max_segment: int) -> int:
-    """The longest run a kick moves on n stops; ``max_segment`` -1: n / 10, at least 50."""
-    return max(50, n // 10) if max_segment < 0 else max_segment
+def kick_segment(n: int, max_segment: int, seconds: float = float("inf")) -> int:
+    """The longest run a kick moves on n stops; ``max_segment`` -1: n / 10, at least 50,
+    given a second or more (``seconds``, the time left). Longer kicks pay over many
+    rounds; under a 100 ms limit on 1,000 stops they gave one answer in five 40-180 ms
+    late, and 50 none (bench/RESULTS.md)."""
+    if max_segment >= 1:
+        return max_segment
+    return max(50, n // 10) if seconds >= 1.0 else 50
 
 
 def _rotate_to_depot(tour: np.ndarray) -> np.ndarray:
@@ -180,7 +185,7 @@ def solve(
     ls = LocalSearch(cost, params.candidates) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
-    segment = kick_segment(n, params.max_segment)
+    segment = kick_segment(n, params.max_segment, remaining(stop))
     # Between the steps of an iteration: stop when the clock has run out, or when it would
     # run out during the next step, judged by how long the last such step took.
     # Kicks are timed per kick and run in chunks that start at _KICK_CHUNK.
@@ -225,7 +230,11 @@ def solve(
         it_tour, it_cost = tours[it_best], float(costs[it_best])
         it_local = it_best in descended
         if ls is not None and kicks > 0:
-            if params.kick_best and iteration % params.kick_best == 0 and best_cost < it_cost:
+            # Kicks need a local optimum: an ant's tour the clock left undescended would
+            # make the first kick a whole descent (milliseconds on 1,000 stops, past a
+            # small limit), so the best tour takes its turn.
+            on_best = (params.kick_best and iteration % params.kick_best == 0) or not it_local
+            if on_best and best_cost < it_cost:
                 it_tour, it_cost = best_tour.copy(), best_cost
             done = 0
             while done < kicks:
