@@ -238,8 +238,7 @@ def solve(
                 it_tour, it_cost = best_tour.copy(), best_cost
             done = 0
             while done < kicks:
-                # Until a kick has been timed, a first few: a kick can cost far more
-                # than a descent step suggests (the first ones on a fresh ant's tour).
+                # Until a kick has been timed, only a few: nothing says yet what one costs.
                 size = min(chunk if took["kick"] > 0.0 else 8, kicks - done)
                 if out_of_time("kick", size):
                     break
@@ -249,7 +248,7 @@ def solve(
                 done += size
                 it_local = True
                 # Larger chunks while they stay small beside the time left: each call
-                # starts its acceptance walk from the best tour again.
+                # starts its acceptance walk again from the best tour it was given.
                 if 64 * took["kick"] * chunk < remaining(stop):
                     chunk *= 2
         if it_cost < best_cost - 1e-12:
@@ -318,9 +317,10 @@ def solve_ils(
     best = ls.descend(tour)
     history, rounds = [best], 0
     kicks = n if kicks_per_round < 0 else kicks_per_round
+    segment = kick_segment(n, max_segment, remaining(stop))
     while True:
         rounds += 1
-        best = ls.kick(tour, kicks, kick_segment(n, max_segment), int(rng.integers(2**31)), accept)
+        best = ls.kick(tour, kicks, segment, int(rng.integers(2**31)), accept)
         history.append(best)
         if stop(best):
             break
