@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from service.domain.graph import WarehouseGraph, dijkstra_places, dijkstra_to
+from service.domain.graph import WarehouseGraph, arc_between, dijkstra_places, dijkstra_to
 
 
 @dataclass(frozen=True)
@@ -115,14 +115,6 @@ def contract(graph: WarehouseGraph, places: np.ndarray, enabled: bool = True) ->
 
 
 @nb.njit(cache=True, nogil=True)
-def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
-    for a in range(indptr[u], indptr[u + 1]):
-        if indices[a] == v:
-            return a
-    return -1
-
-
-@nb.njit(cache=True, nogil=True)
 def _chains(indptr, indices, nbr_ptr, nbr, keep, index, kept):  # pragma: no cover - compiled
     """Walk every chain from a kept node to the next; emit a super-arc per drivable direction."""
     n_arcs = indices.shape[0]
@@ -163,7 +155,7 @@ def _chains(indptr, indices, nbr_ptr, nbr, keep, index, kept):  # pragma: no cov
                 for i in range(length - 1):
                     x = seq[i] if direction == 0 else seq[length - 1 - i]
                     y = seq[i + 1] if direction == 0 else seq[length - 2 - i]
-                    arc = _arc(indptr, indices, x, y)
+                    arc = arc_between(indptr, indices, x, y)
                     if arc < 0:
                         ok = False
                         break

@@ -57,7 +57,7 @@ class WarehouseGraph:
 
     def arc(self, u: int, v: int) -> int:
         """Index of the arc u -> v in the per-arc arrays (the cheapest of parallel edges)."""
-        a = _arc(self.weight.indptr, self.weight.indices, u, v)
+        a = arc_between(self.weight.indptr, self.weight.indices, u, v)
         if a < 0:
             raise KeyError(f"no arc {self.ids[u]!r} -> {self.ids[v]!r}")
         return int(a)
@@ -139,7 +139,8 @@ def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
 
 
 @nb.njit(cache=True, nogil=True)
-def _arc(indptr, indices, u, v):  # pragma: no cover - compiled
+def arc_between(indptr, indices, u, v):  # pragma: no cover - compiled
+    """The CSR position of the arc u -> v, -1 if there is none."""
     for a in range(indptr[u], indptr[u + 1]):
         if indices[a] == v:
             return a
