@@ -247,6 +247,15 @@ def _left(t, pos, x, y):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
+def _joined(ends, partner, x):  # pragma: no cover
+    """The stop a new edge joins to x (-1: none)."""
+    for q in range(ends.shape[0]):
+        if ends[q] == x:
+            return partner[q]
+    return -1
+
+
+@nb.njit(cache=True, nogil=True)
 def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
     """Remove the tour edges {t1,t2}, {t3,t4}, {t5,t6}, add {t2,t3}, {t4,t5}, {t6,t1} if
     that leaves one cycle (True, applied) and not otherwise (False, untouched).
@@ -266,55 +275,35 @@ def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
     q3 = (p3 - p1) % n
     if q2 > q3:
         p2, p3 = p3, p2
-    # Runs by positions: A = p1+1..p2, B = p2+1..p3, C = p3+1..p1.
-    a0 = t[(p1 + 1) % n]
-    a1 = t[p2]
-    b0 = t[(p2 + 1) % n]
-    b1 = t[p3]
-    c0 = t[(p3 + 1) % n]
-    c1 = t[p1]
+    # Runs by positions: A = p1+1..p2 (run 0), B = p2+1..p3 (run 1), C = p3+1..p1.
+    start = np.array([(p1 + 1) % n, (p2 + 1) % n])
+    length = np.array([(p2 - p1) % n, (p3 - p2) % n])
+    first = np.array([t[start[0]], t[start[1]]])
+    last = np.array([t[p2], t[p3]])
     # New edges as a partner map over the six endpoints.
     ends = np.array([t1, t2, t3, t4, t5, t6])
     partner = np.array([t6, t3, t2, t5, t4, t1])
-    # Follow from c1: its partner starts the next run.
-    x = c1
+    # Follow from C's last stop: its partner starts the next run.
+    x = t[p1]
     order_run = np.empty(2, np.int64)
     order_rev = np.empty(2, np.bool_)
     for step in range(2):
-        y = -1
-        for q in range(6):
-            if ends[q] == x:
-                y = partner[q]
-        if y == a0 or y == a1:
-            if step == 1 and order_run[0] == 0:
-                return False
-            order_run[step] = 0
-            order_rev[step] = y == a1
-            x = a0 if y == a1 else a1
-        elif y == b0 or y == b1:
-            if step == 1 and order_run[0] == 1:
-                return False
-            order_run[step] = 1
-            order_rev[step] = y == b1
-            x = b0 if y == b1 else b1
-        else:
-            return False  # back to C before visiting both runs: two cycles
-    # The last run's far end must lead back to c0.
-    back = -1
-    for q in range(6):
-        if ends[q] == x:
-            back = partner[q]
-    if back != c0:
+        y = _joined(ends, partner, x)
+        run = 0 if y == first[0] or y == last[0] else 1 if y == first[1] or y == last[1] else -1
+        if run < 0 or (step == 1 and order_run[0] == run):
+            return False  # back to C, or into a run again, before visiting both: two cycles
+        order_run[step] = run
+        order_rev[step] = y == last[run]
+        x = first[run] if order_rev[step] else last[run]
+    # The last run's far end must lead back to C's first stop.
+    if _joined(ends, partner, x) != t[(p3 + 1) % n]:
         return False
     # Rewrite positions p1+1 .. p3 as the two runs in their new order.
-    la = (p2 - p1) % n
-    lb = (p3 - p2) % n
     k = 0
     for step in range(2):
-        start = (p1 + 1) % n if order_run[step] == 0 else (p2 + 1) % n
-        length = la if order_run[step] == 0 else lb
-        for r in range(length):
-            q = (start + (length - 1 - r)) % n if order_rev[step] else (start + r) % n
+        run = order_run[step]
+        for r in range(length[run]):
+            q = (start[run] + (length[run] - 1 - r)) % n if order_rev[step] else (start[run] + r) % n
             buf[k] = t[q]
             k += 1
     for r in range(k):
