@@ -1,4 +1,5 @@
-"""Compiled local search on closed tours: 2-opt, Or-opt, Or-3opt and a local double bridge.
+"""Compiled local search on closed tours: 2-opt, Or-opt, Or-3opt, sequential 3-opt and
+Lin-Kernighan chains, and a local double bridge to kick a tour out of its local optimum.
 
 Tours are int32 arrays of stop indices (a cycle; position 0 is arbitrary), ``pos`` is
 the inverse permutation. Costs are a dense float64 (n, n) matrix that may be
@@ -355,11 +356,156 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
     return 0.0
 
 
+# Lin-Kernighan chains: breadth at the first two levels, one choice below, this deep.
+# Johnson and McGeoch's breadth; on TSP1000 (8 public instances, colony at LKH-3's time)
+# breadth (8, 5) and depth 50 were no better beyond the noise, and depth 50 lost on the
+# 200-stop warehouses (bench/RESULTS.md).
+_LK_BREADTH = (5, 3)
+_LK_DEPTH = 10
+
+
 @nb.njit(cache=True, nogil=True)
-def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf):  # pragma: no cover
+def _next(t, pos, x, fw):  # pragma: no cover
+    """The stop after x when the tour is read forwards along the array (fw) or backwards."""
+    n = t.shape[0]
+    return t[(pos[x] + 1) % n] if fw else t[(pos[x] - 1) % n]
+
+
+@nb.njit(cache=True, nogil=True)
+def lk_scratch(k):  # pragma: no cover
+    """Scratch for :func:`_lk` with neighbour lists of k: per level the options (stop,
+    gain), the level's state (option count, option tried, t2, orientation, reversed
+    positions p, q), the gain before it and its stops t2, t3, t4."""
+    return (
+        np.empty((_LK_DEPTH, k), np.int32),
+        np.empty((_LK_DEPTH, k)),
+        np.empty((_LK_DEPTH, 6), np.int64),
+        np.empty(_LK_DEPTH),
+        np.empty((_LK_DEPTH, 3), np.int64),
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _chain_options(t, pos, cost, cand, t1, d, floor, opt, val, meta, gain, edges):  # pragma: no cover
+    """Fill level d's options, best first: joins {t2,t3} to a neighbour t3 of t2 whose
+    2-opt step (t4 before t3) keeps the gain above ``floor``; the value is the gain after
+    dropping {t4,t3}. An edge the chain joined is never dropped and one it dropped never
+    joined again. Returns how many."""
+    t2, fw, G = meta[d, 2], meta[d, 3] == 1, gain[d]
+    m = 0
+    for r in range(cand.shape[1]):
+        t3 = cand[t2, r]
+        g = G - cost[t2, t3]
+        if g <= floor:
+            break
+        if t3 == t1 or t3 == _next(t, pos, t2, fw):
+            continue
+        t4 = _next(t, pos, t3, not fw)
+        if t4 == t2:
+            continue
+        tabu = False
+        for e in range(d):
+            a2, a3, a4 = edges[e, 0], edges[e, 1], edges[e, 2]
+            if (t4 == a2 and t3 == a3) or (t3 == a2 and t4 == a3):  # joined by the chain
+                tabu = True
+            if (t2 == a4 and t3 == a3) or (t3 == a4 and t2 == a3):  # dropped by the chain
+                tabu = True
+        if tabu:
+            continue
+        g += cost[t4, t3]
+        # Insert by value, best first.
+        k = m
+        while k > 0 and val[d, k - 1] < g:
+            opt[d, k] = opt[d, k - 1]
+            val[d, k] = val[d, k - 1]
+            k -= 1
+        opt[d, k] = t3
+        val[d, k] = g
+        m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
+def _chain_step(t, pos, t2, t3, fw):  # pragma: no cover
+    """One 2-opt step: with t2 after t1 and t4 before t3 (reading fw), drop {t1,t2} and
+    {t4,t3}, join {t2,t3} and {t1,t4} by reversing t2..t4 or, when shorter, the rest.
+    Returns the reversed positions and the orientation in which t4 now follows t1."""
+    n = t.shape[0]
+    if fw:
+        p, q = pos[t2], (pos[t3] - 1) % n
+    else:
+        p, q = (pos[t3] + 1) % n, pos[t2]
+    if 2 * ((q - p) % n + 1) > n:
+        p, q = (q + 1) % n, (p - 1) % n  # the rest: the same cycle, read the other way
+        fw = not fw
+    _reverse(t, pos, p, q)
+    return p, q, fw
+
+
+@nb.njit(cache=True, nogil=True)
+def _lk(a, t, pos, cost, cand, lk, queue, inq, state):  # pragma: no cover
+    """A Lin-Kernighan move from t1 = a (symmetric costs): a chain of 2-opt steps, each
+    dropping {t1,t2}, joining t2 to a neighbour t3, dropping {t4,t3} and closing {t1,t4},
+    the closed tour after every step a valid one. The chain goes deeper while its gain
+    stays positive and above the best closing seen; the best closing of the first chain
+    that gains is applied, the steps after it undone. Breadth _LK_BREADTH at the first
+    two levels, one choice below, to depth _LK_DEPTH. Returns the delta (0: no move)."""
+    opt, val, meta, gain, edges = lk
+    for s in range(2):
+        fw = s == 0
+        meta[0, 2] = _next(t, pos, a, fw)
+        meta[0, 3] = 1 if fw else 0
+        gain[0] = cost[a, meta[0, 2]]
+        meta[0, 0] = _chain_options(t, pos, cost, cand, a, 0, 0.0, opt, val, meta, gain, edges)
+        meta[0, 1] = 0
+        best, best_d = _EPS, -1
+        d = 0
+        while d >= 0:
+            breadth = _LK_BREADTH[d] if d < len(_LK_BREADTH) else 1
+            if meta[d, 1] >= min(meta[d, 0], breadth):
+                d -= 1  # level exhausted: undo the step above and try its next option
+                if d >= 0:
+                    _reverse(t, pos, meta[d, 4], meta[d, 5])
+                    meta[d, 1] += 1
+                continue
+            t2, t3 = meta[d, 2], opt[d, meta[d, 1]]
+            G = val[d, meta[d, 1]]
+            t4 = _next(t, pos, t3, meta[d, 3] == 0)
+            edges[d, 0], edges[d, 1], edges[d, 2] = t2, t3, t4
+            p, q, fw_after = _chain_step(t, pos, t2, t3, meta[d, 3] == 1)
+            meta[d, 4], meta[d, 5] = p, q
+            closing = G - cost[t4, a]
+            if closing > best:
+                best, best_d = closing, d
+            if d + 1 < _LK_DEPTH:
+                meta[d + 1, 2] = t4
+                meta[d + 1, 3] = 1 if fw_after else 0
+                gain[d + 1] = G
+                meta[d + 1, 0] = _chain_options(t, pos, cost, cand, a, d + 1, best, opt, val, meta, gain, edges)
+                meta[d + 1, 1] = 0
+                if meta[d + 1, 0] > 0:
+                    d += 1
+                    continue
+            # The chain ends here: keep its best closing, or undo this step and go on.
+            if best_d >= 0:
+                for e in range(d, best_d, -1):
+                    _reverse(t, pos, meta[e, 4], meta[e, 5])
+                _push(a, queue, inq, state)
+                for e in range(best_d + 1):
+                    for x in range(3):
+                        _push(edges[e, x], queue, inq, state)
+                return -best
+            _reverse(t, pos, p, q)
+            meta[d, 1] += 1
+    return 0.0
+
+
+@nb.njit(cache=True, nogil=True)
+def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk):  # pragma: no cover
     """Apply improving moves until no active stop has one. Returns the total delta.
 
-    ``buf`` is (n,) int32 scratch for the 3-opt move."""
+    ``buf`` is (n,) int32 scratch for the 3-opt move, ``lk`` the :func:`lk_scratch` of
+    the Lin-Kernighan chains."""
     n = t.shape[0]
     total = 0.0
     while state[1] > 0:
@@ -374,6 +520,8 @@ def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf):  
             d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
         if d == 0.0 and not asym:
             d = _lk3(a, t, pos, cost, cand, buf, queue, inq, state)
+        if d == 0.0 and not asym:
+            d = _lk(a, t, pos, cost, cand, lk, queue, inq, state)
         total += d
     return total
 
@@ -390,7 +538,7 @@ def tour_cost(t, cost):  # pragma: no cover
 
 @nb.njit(cache=True, nogil=True)
 def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
-    """Descend from tour t (modified in place) to a 2-opt/Or-opt local optimum.
+    """Descend from tour t (modified in place) to a local optimum of every move here.
 
     ``ref``: a local optimum t was built near (an ant's tour near the best), and only
     the stops on arcs it lacks start the descent; an empty array: every stop does.
@@ -430,7 +578,7 @@ def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
     if 4 * changed > n:
         for k in range(n):
             _push(t[k], queue, inq, state)
-    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32))
+    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32), lk_scratch(cand.shape[1]))
     return tour_cost(t, cost)
 
 
@@ -466,6 +614,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
     state = np.zeros(2, np.int64)
     seg = max(1, min(max_segment, (n - 2) // 2))
     buf = np.empty(n, np.int32)
+    lk = lk_scratch(cand.shape[1])
     for _ in range(kicks):
         i = np.random.randint(n)
         l1 = 1 + np.random.randint(seg)
@@ -485,7 +634,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
             _prefix(t, cost, F, B)
         for c in (x, y, ca0, cae, cb0, cbe):
             _push(c, queue, inq, state)
-        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf)
+        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk)
         if delta < -_EPS or (thr > 0.0 and cur_cost + delta < best_cost + thr):
             cur_cost += delta
             cur[:] = t

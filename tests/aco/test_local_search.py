@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.aco.colony import LocalSearch
-from service.aco.local_search import _three_opt_move, tour_cost
+from service.aco.local_search import _lk, _three_opt_move, lk_scratch, tour_cost
 
 
 def _matrix(n: int, seed: int, asym: bool) -> np.ndarray:
@@ -97,6 +97,36 @@ def test_three_opt_move_is_exact_or_refused(n, seed, data):
     assert abs(tour_cost(t, c) - (old - gain)) < 1e-9
     edges = {frozenset((int(t[k]), int(t[(k + 1) % n]))) for k in range(n)}
     assert {frozenset((t2, t3)), frozenset((t4, t5)), frozenset((t6, t1))} <= edges
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(5, 60), seed=st.integers(0, 10_000))
+def test_lin_kernighan_move_is_exact_or_refused(n, seed):
+    """A Lin-Kernighan chain from every stop of a random tour: the tour stays a tour with
+    pos its inverse, the delta it reports is the real change, and no move (0) leaves the
+    tour as it was; its endpoints are queued for the next descent."""
+    c = _matrix(n, seed, False)
+    ls = LocalSearch(c, 8)
+    t = np.random.default_rng(seed).permutation(n).astype(np.int32)
+    pos = np.empty(n, np.int32)
+    pos[t] = np.arange(n, dtype=np.int32)
+    scratch = lk_scratch(ls.cand.shape[1])
+    moves = 0
+    for a in range(n):
+        queue, inq, state = np.empty(n, np.int32), np.zeros(n, np.bool_), np.zeros(2, np.int64)
+        before, old = t.copy(), tour_cost(t, c)
+        delta = _lk(a, t, pos, ls.cost, ls.cand, scratch, queue, inq, state)
+        assert sorted(t.tolist()) == list(range(n))
+        assert np.array_equal(pos[t], np.arange(n))
+        if delta == 0.0:
+            assert np.array_equal(t, before)
+            assert state[1] == 0
+        else:
+            moves += 1
+            assert delta < 0.0
+            assert abs(tour_cost(t, c) - (old + delta)) < 1e-9
+            assert inq[a] and state[1] >= 4
+    assert moves > 0 or n < 20  # a random tour of 20 stops or more has improving chains
 
 
 def test_asymmetric_local_optimum_beats_random_starts():
