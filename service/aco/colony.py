@@ -46,6 +46,10 @@ class ColonyParams:
     # best one (the best is always kept): the walk gets past local optima that a
     # better-only rule keeps restarting from (see bench/RESULTS.md).
     accept: float = 0.3
+    # Lin-Kernighan chains in every descent: they double a kick's cost and pay in
+    # searches that run to their time limit (TSP1000 at LKH-3's time: +0.20% -> +0.12%),
+    # not in ones that stop at their first plateau (bench/RESULTS.md).
+    lin_kernighan: bool = True
     p_best: float = 0.05  # MMAS: sets tau_min relative to tau_max
     restart_after: int = 30  # iterations without improvement before the pheromone resets
 
@@ -102,8 +106,9 @@ class LocalSearch:
     """The compiled local search bound to one cost matrix: its neighbour lists and
     symmetry are computed once and shared by every call."""
 
-    def __init__(self, cost: np.ndarray, k: int):
+    def __init__(self, cost: np.ndarray, k: int, deep: bool = True):
         self.cost = np.ascontiguousarray(cost, dtype=np.float64)
+        self.deep = deep  # Lin-Kernighan chains too
         self.asym = not _is_symmetric(cost)
         self.cand = candidate_lists(cost, k, largest=False)
         self.cand_in = candidate_lists(cost.T, k, largest=False) if self.asym else self.cand
@@ -111,11 +116,11 @@ class LocalSearch:
     def descend(self, tour: np.ndarray, near: np.ndarray | None = None) -> float:
         """Descend ``tour`` in place; ``near``: a local optimum it shares most arcs with."""
         ref = _NO_TOUR if near is None else near
-        return local_search(tour, self.cost, self.cand, self.cand_in, self.asym, ref)
+        return local_search(tour, self.cost, self.cand, self.cand_in, self.asym, ref, self.deep)
 
     def kick(self, tour: np.ndarray, kicks: int, max_segment: int, seed: int, accept: float) -> float:
         return iterated_local_search(
-            tour, self.cost, self.cand, self.cand_in, self.asym, kicks, max_segment, seed, accept
+            tour, self.cost, self.cand, self.cand_in, self.asym, kicks, max_segment, seed, accept, self.deep
         )
 
 
@@ -182,7 +187,7 @@ def solve(
     rng = np.random.default_rng(seed)
     eta_b = _normalise_eta(eta, params.beta, cost)
     cand = candidate_lists(eta_b, params.candidates, largest=True)
-    ls = LocalSearch(cost, params.candidates) if params.local_search else None
+    ls = LocalSearch(cost, params.candidates, params.lin_kernighan) if params.local_search else None
     symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
     segment = kick_segment(n, params.max_segment, remaining(stop))
@@ -296,6 +301,7 @@ def solve_ils(
     kicks_per_round: int = -1,
     max_segment: int = -1,
     accept: float = 0.3,
+    lin_kernighan: bool = True,
 ) -> Result:
     """The engine's local search alone, as iterated local search (no colony).
 
@@ -309,7 +315,7 @@ def solve_ils(
     if n <= 3:
         return _trivial(n, cost)
     rng = np.random.default_rng(seed)
-    ls = LocalSearch(cost, candidates)
+    ls = LocalSearch(cost, candidates, lin_kernighan)
     greedy = np.ones((n, n))
     with np.errstate(divide="ignore"):
         eta = np.where(cost > 0, 1.0 / cost, 1e12)

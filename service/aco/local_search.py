@@ -501,11 +501,11 @@ def _lk(a, t, pos, cost, cand, lk, queue, inq, state):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk):  # pragma: no cover
+def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep):  # pragma: no cover
     """Apply improving moves until no active stop has one. Returns the total delta.
 
     ``buf`` is (n,) int32 scratch for the 3-opt move, ``lk`` the :func:`lk_scratch` of
-    the Lin-Kernighan chains."""
+    the Lin-Kernighan chains, tried only when ``deep``."""
     n = t.shape[0]
     total = 0.0
     while state[1] > 0:
@@ -520,7 +520,7 @@ def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk
             d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
         if d == 0.0 and not asym:
             d = _lk3(a, t, pos, cost, cand, buf, queue, inq, state)
-        if d == 0.0 and not asym:
+        if d == 0.0 and deep and not asym:
             d = _lk(a, t, pos, cost, cand, lk, queue, inq, state)
         total += d
     return total
@@ -537,8 +537,9 @@ def tour_cost(t, cost):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
-    """Descend from tour t (modified in place) to a local optimum of every move here.
+def local_search(t, cost, cand, cand_in, asym, ref, deep):  # pragma: no cover
+    """Descend from tour t (modified in place) to a local optimum of the moves here,
+    Lin-Kernighan chains included when ``deep``.
 
     ``ref``: a local optimum t was built near (an ant's tour near the best), and only
     the stops on arcs it lacks start the descent; an empty array: every stop does.
@@ -578,12 +579,12 @@ def local_search(t, cost, cand, cand_in, asym, ref):  # pragma: no cover
     if 4 * changed > n:
         for k in range(n):
             _push(t[k], queue, inq, state)
-    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32), lk_scratch(cand.shape[1]))
+    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32), lk_scratch(cand.shape[1]), deep)
     return tour_cost(t, cost)
 
 
 @nb.njit(cache=True, nogil=True)
-def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed, accept):  # pragma: no cover
+def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed, accept, deep):  # pragma: no cover
     """Local double-bridge kicks, each followed by local search.
 
     ``t`` must be a local optimum on entry (run :func:`local_search` first); it is
@@ -591,7 +592,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
     ``max_segment`` stops, [A B] -> [B A]: a double bridge that keeps arc directions.
     The walk goes on from a kicked tour while it costs less than the best plus
     ``accept`` mean arcs (best / n); otherwise it returns to where it was. 0: improvements
-    only. Returns the best cost.
+    only. ``deep``: descents with Lin-Kernighan chains too. Returns the best cost.
     """
     n = t.shape[0]
     best_cost = tour_cost(t, cost)
@@ -634,7 +635,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
             _prefix(t, cost, F, B)
         for c in (x, y, ca0, cae, cb0, cbe):
             _push(c, queue, inq, state)
-        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk)
+        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep)
         if delta < -_EPS or (thr > 0.0 and cur_cost + delta < best_cost + thr):
             cur_cost += delta
             cur[:] = t

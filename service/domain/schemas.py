@@ -123,7 +123,8 @@ class SolverOptions(_Strict):
     local_search: bool = True
     stop_when_converged: bool = Field(
         True, description="Stop once the best plan has stopped improving (stopped_by 'converged'); false "
-        "searches until the time limit. A request bounded by iterations alone always runs them all."
+        "searches until the time limit, with deeper local search (Lin-Kernighan chains) that pays over "
+        "a long search. A request bounded by iterations alone always runs them all, with the deeper moves."
     )
 
 

@@ -182,7 +182,7 @@ class Planner:
                 on_progress(Progress(iterations, cost, (time.perf_counter() - start) * 1000.0, best))
 
         if not fleet_plan:
-            params = self._params(request, problem.n, beta)
+            params = self._params(request, problem.n, beta, converging)
             criteria = stop(_SOLVE_SHARE)
 
             def observe(it: int, cost: float, tour: np.ndarray) -> None:
@@ -250,7 +250,10 @@ class Planner:
         stopped = _stopped_by(None, o.iterations, stop, result.iterations)
         return routes, unserved_as_unassigned(result.unserved), result.iterations, params.n_ants, stopped
 
-    def _params(self, request: PlanRequest, n: int, beta: float | None) -> ColonyParams:
+    def _params(self, request: PlanRequest, n: int, beta: float | None, converging: bool) -> ColonyParams:
+        """Colony settings for the request. A converging search stops at its first plateau,
+        which Lin-Kernighan chains reach no sooner: 200 cargo took 2.5 times as long with
+        them (bench/RESULTS.md), so only searches that run to their limit use them."""
         o = request.solver
         default_ants = ColonyParams.n_ants if o.local_search else max(16, min(64, n))
         return ColonyParams(
@@ -258,6 +261,7 @@ class Planner:
             local_search=o.local_search,
             candidates=self.settings.candidates,
             beta=beta if beta is not None else ColonyParams.beta,
+            lin_kernighan=not converging,
         )
 
 

@@ -58,6 +58,19 @@ def test_tours_are_permutations_from_the_depot():
     assert r.cost == pytest.approx(c[r.tour, np.roll(r.tour, -1)].sum())
 
 
+@pytest.mark.parametrize("lin_kernighan", [False, True])
+def test_lin_kernighan_on_or_off(lin_kernighan):
+    """The deep moves are a switch of the local search: either way a valid tour whose
+    cost is its own."""
+    c = _instance(120, 3, False)
+    r = solve(c, expert_heuristic(c + np.eye(120)), ColonyParams(lin_kernighan=lin_kernighan),
+              MaxIterations(4), seed=0)
+    assert r.tour[0] == 0 and sorted(r.tour.tolist()) == list(range(120))
+    assert r.cost == pytest.approx(c[r.tour, np.roll(r.tour, -1)].sum())
+    ils = solve_ils(c, MaxIterations(2), lin_kernighan=lin_kernighan)
+    assert sorted(ils.tour.tolist()) == list(range(120))
+
+
 def test_seed_reproduces_the_tour():
     """Same seed and iteration budget: the same tour; another seed may differ."""
     c = _instance(150, 2, True)

@@ -10,7 +10,9 @@ from fastapi.testclient import TestClient
 
 from service.api.app import create_app
 from service.config import Settings
+from service.domain.schemas import PlanRequest
 from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.planning.planner import Planner
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
@@ -57,6 +59,15 @@ def test_the_report_says_what_stopped_the_search(client, request_body):
     body = client.post("/v1/plans", json=small).json()
     assert body["solver"]["stopped_by"] == "exact" and body["solver"]["iterations"] == 0
     check_plan(small, body)
+
+
+def test_only_searches_to_the_limit_use_lin_kernighan(settings, request_body):
+    """Converging searches stop at their first plateau, which the deep moves reach no
+    sooner; a search that runs to its time limit or its iterations gets them."""
+    planner = Planner(settings)
+    request = PlanRequest.model_validate(request_body)
+    assert not planner._params(request, 10, None, converging=True).lin_kernighan
+    assert planner._params(request, 10, None, converging=False).lin_kernighan
 
 
 def test_warehouse_100_cargo_4_levels(client):
