@@ -105,6 +105,11 @@ class Service:
         except Exception:  # readiness stays false, and the log says why
             log.exception("warm-up failed; the service will not report ready")
             return
+        # Compiling the kernels left some 50,000 objects of numba's alive for good; one
+        # full collection over them and the start-up heap took 110 ms, inside whichever
+        # plan triggered it (a TSP1000 plan at 100 ms answered in 280). Freeze them too.
+        gc.collect()
+        gc.freeze()
         self._warm.set()
         log.info("kernels warm after %.1f s", time.perf_counter() - t)
 

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from fastapi.testclient import TestClient
 
 from service.api.app import create_app
 from service.config import Settings
+from service.planning.planner import Planner
+from service.runtime import service as service_module
 from tests.conftest import tiny_request, wait_ready
 
 
@@ -19,6 +23,21 @@ def test_readyz_turns_200_after_warmup(tmp_path):
         body = wait_ready(c)
         assert c.get("/readyz").status_code == 200
         assert body["kernels_warm"] and body["mode"] == "expert-only" and "does not exist" in body["reason"]
+
+
+def test_the_warm_heap_is_frozen(tmp_path, monkeypatch):
+    """What the warm-up leaves alive (numba's compiled kernels) is frozen after its last
+    plan and before the service is ready: a full collection inside a user's plan then
+    scans only what plans made, not the start-up heap (110 ms on TSP1000)."""
+    events = []
+    svc_gc = service_module.gc
+    monkeypatch.setattr(service_module, "gc", SimpleNamespace(
+        collect=svc_gc.collect, freeze=lambda: events.append("freeze")))
+    plan = Planner.plan
+    monkeypatch.setattr(Planner, "plan", lambda self, *a, **k: events.append("plan") or plan(self, *a, **k))
+    with TestClient(create_app(Settings(model_store=tmp_path / "none", warmup=True))) as c:
+        wait_ready(c)
+    assert "plan" in events and events[-1] == "freeze"
 
 
 def test_readyz_503_until_warm(tmp_path):
