@@ -137,10 +137,14 @@ def _leg(problem, request, route, k, i, j, leg_arcs, own, total, kappa) -> Leg:
     con = g.congestion(e, traffic)
     extra = g.congestion(e, kappa * others)
     length = g.edge_length[e]
+    # Built without validation: every field is a float or int made here or a node id the
+    # request's validation already checked, and validating thousands of leg edges was
+    # half the report's time (24 of 48 ms on 500 graph stops).
+    free_flow, e_ints = g.edge_time[e].tolist(), e.tolist()
+    length_l, traffic_l, con_l = length.tolist(), traffic.tolist(), con.tolist()
     edges = [
-        LegEdge(source=g.ids[u], target=g.ids[v], edge=int(e[q]), length=float(length[q]),
-                free_flow_time=float(g.edge_time[e[q]]), traffic=float(traffic[q]),
-                congestion=float(con[q]))
+        LegEdge.model_construct(source=g.ids[u], target=g.ids[v], edge=e_ints[q], length=length_l[q],
+                                free_flow_time=free_flow[q], traffic=traffic_l[q], congestion=con_l[q])
         for q, (u, v) in enumerate(zip(nodes[:-1], nodes[1:]))
     ]
     distance, congestion, induced = float(length.sum()), float(con.sum()), float(extra.sum())
