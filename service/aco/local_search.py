@@ -37,6 +37,19 @@ def _reverse(t, pos, p, q):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _reverse_shorter(t, pos, p, q):  # pragma: no cover
+    """Reverse positions p..q, or the rest of the tour when that is shorter: the same
+    cycle read the other way (symmetric costs only). Returns the positions reversed and
+    whether it was the rest."""
+    n = t.shape[0]
+    flipped = 2 * ((q - p) % n + 1) > n
+    if flipped:
+        p, q = (q + 1) % n, (p - 1) % n
+    _reverse(t, pos, p, q)
+    return p, q, flipped
+
+
+@nb.njit(cache=True, nogil=True)
 def _prefix(t, cost, F, B):  # pragma: no cover
     """F[k]: forward arc costs t[0]->t[1]..t[k-1]->t[k]; B the same arcs backwards."""
     n = t.shape[0]
@@ -102,10 +115,10 @@ def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state):  # pragma: n
             if asym:
                 delta += _run(B, p, q, n) - _run(F, p, q, n)
             if delta < -_EPS:
-                if not asym and 2 * ((q - p) % n + 1) > n:
-                    _reverse(t, pos, (q + 1) % n, (p - 1) % n)  # same cycle, fewer swaps
-                else:
+                if asym:
                     _reverse(t, pos, p, q)
+                else:
+                    _reverse_shorter(t, pos, p, q)
                 if asym:
                     _prefix(t, cost, F, B)
                 _push(a, queue, inq, state)
@@ -241,6 +254,13 @@ def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # prag
 
 
 @nb.njit(cache=True, nogil=True)
+def _next(t, pos, x, fw):  # pragma: no cover
+    """The stop after x when the tour is read forwards along the array (fw) or backwards."""
+    n = t.shape[0]
+    return t[(pos[x] + 1) % n] if fw else t[(pos[x] - 1) % n]
+
+
+@nb.njit(cache=True, nogil=True)
 def _left(t, pos, x, y):  # pragma: no cover
     """Position p of the tour edge {x, y}: t[p], t[p + 1] are x and y in some order."""
     n = t.shape[0]
@@ -319,11 +339,10 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
     """A sequential 3-opt move from stop a (LK to depth 3, symmetric costs): break {t1,t2},
     join {t2,t3} with t3 a neighbour of t2, break {t3,t4}, join {t4,t5} with t5 a
     neighbour of t4, break {t5,t6}, close {t6,t1}; each partial gain must stay positive."""
-    n = t.shape[0]
     k = min(cand.shape[1], 8)
     t1 = a
     for s2 in range(2):
-        t2 = t[(pos[t1] + 1) % n] if s2 == 0 else t[(pos[t1] - 1) % n]
+        t2 = _next(t, pos, t1, s2 == 0)
         g0 = cost[t1, t2]
         for r3 in range(k):
             t3 = cand[t2, r3]
@@ -333,7 +352,7 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
             if t3 == t1:
                 continue
             for s4 in range(2):
-                t4 = t[(pos[t3] + 1) % n] if s4 == 0 else t[(pos[t3] - 1) % n]
+                t4 = _next(t, pos, t3, s4 == 0)
                 if t4 == t1 or t4 == t2:
                     continue
                 g2 = g1 + cost[t3, t4]
@@ -345,7 +364,7 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
                     if t5 == t1 or t5 == t2 or t5 == t3:
                         continue
                     for s6 in range(2):
-                        t6 = t[(pos[t5] + 1) % n] if s6 == 0 else t[(pos[t5] - 1) % n]
+                        t6 = _next(t, pos, t5, s6 == 0)
                         if t6 == t1 or t6 == t2 or t6 == t3 or t6 == t4:
                             continue
                         gain = g3 + cost[t5, t6] - cost[t6, t1]
@@ -362,13 +381,6 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
 # 200-stop warehouses (bench/RESULTS.md).
 _LK_BREADTH = (5, 3)
 _LK_DEPTH = 10
-
-
-@nb.njit(cache=True, nogil=True)
-def _next(t, pos, x, fw):  # pragma: no cover
-    """The stop after x when the tour is read forwards along the array (fw) or backwards."""
-    n = t.shape[0]
-    return t[(pos[x] + 1) % n] if fw else t[(pos[x] - 1) % n]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -435,11 +447,8 @@ def _chain_step(t, pos, t2, t3, fw):  # pragma: no cover
         p, q = pos[t2], (pos[t3] - 1) % n
     else:
         p, q = (pos[t3] + 1) % n, pos[t2]
-    if 2 * ((q - p) % n + 1) > n:
-        p, q = (q + 1) % n, (p - 1) % n  # the rest: the same cycle, read the other way
-        fw = not fw
-    _reverse(t, pos, p, q)
-    return p, q, fw
+    p, q, flipped = _reverse_shorter(t, pos, p, q)
+    return p, q, fw != flipped
 
 
 @nb.njit(cache=True, nogil=True)
