@@ -268,11 +268,20 @@ def _left(t, pos, x, y):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _joined(ends, partner, x):  # pragma: no cover
-    """The stop a new edge joins to x (-1: none)."""
-    for q in range(ends.shape[0]):
-        if ends[q] == x:
-            return partner[q]
+def _partner(x, t1, t2, t3, t4, t5, t6):  # pragma: no cover
+    """The stop a new edge of the 3-opt move {t2,t3}, {t4,t5}, {t6,t1} joins to x (-1: none)."""
+    if x == t1:
+        return t6
+    if x == t2:
+        return t3
+    if x == t3:
+        return t2
+    if x == t4:
+        return t5
+    if x == t5:
+        return t4
+    if x == t6:
+        return t1
     return -1
 
 
@@ -291,41 +300,42 @@ def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
     p3 = _left(t, pos, t5, t6)
     if p1 == p2 or p2 == p3 or p1 == p3:
         return False
-    # Sort the cuts, rotating so that p1 is the first.
-    q2 = (p2 - p1) % n
-    q3 = (p3 - p1) % n
-    if q2 > q3:
+    if (p2 - p1) % n > (p3 - p1) % n:  # sort the cuts from p1
         p2, p3 = p3, p2
-    # Runs by positions: A = p1+1..p2 (run 0), B = p2+1..p3 (run 1), C = p3+1..p1.
-    start = np.array([(p1 + 1) % n, (p2 + 1) % n])
-    length = np.array([(p2 - p1) % n, (p3 - p2) % n])
-    first = np.array([t[start[0]], t[start[1]]])
-    last = np.array([t[p2], t[p3]])
-    # New edges as a partner map over the six endpoints.
-    ends = np.array([t1, t2, t3, t4, t5, t6])
-    partner = np.array([t6, t3, t2, t5, t4, t1])
-    # Follow from C's last stop: its partner starts the next run.
-    x = t[p1]
-    order_run = np.empty(2, np.int64)
-    order_rev = np.empty(2, np.bool_)
-    for step in range(2):
-        y = _joined(ends, partner, x)
-        run = 0 if y == first[0] or y == last[0] else 1 if y == first[1] or y == last[1] else -1
-        if run < 0 or (step == 1 and order_run[0] == run):
-            return False  # back to C, or into a run again, before visiting both: two cycles
-        order_run[step] = run
-        order_rev[step] = y == last[run]
-        x = first[run] if order_rev[step] else last[run]
+    # Runs by positions: A = p1+1..p2, B = p2+1..p3, C = p3+1..p1.
+    a0, a1, b0, b1 = t[(p1 + 1) % n], t[p2], t[(p2 + 1) % n], t[p3]
+    # Follow from C's last stop: its partner must start (or end) A or B.
+    y = _partner(t[p1], t1, t2, t3, t4, t5, t6)
+    if y == a0 or y == a1:
+        first_a, rev_first = True, y == a1
+        x = a0 if rev_first else a1
+        y = _partner(x, t1, t2, t3, t4, t5, t6)
+        if y != b0 and y != b1:
+            return False  # back to C before visiting B: two cycles
+        rev_second = y == b1
+        x = b0 if rev_second else b1
+    elif y == b0 or y == b1:
+        first_a, rev_first = False, y == b1
+        x = b0 if rev_first else b1
+        y = _partner(x, t1, t2, t3, t4, t5, t6)
+        if y != a0 and y != a1:
+            return False
+        rev_second = y == a1
+        x = a0 if rev_second else a1
+    else:
+        return False
     # The last run's far end must lead back to C's first stop.
-    if _joined(ends, partner, x) != t[(p3 + 1) % n]:
+    if _partner(x, t1, t2, t3, t4, t5, t6) != t[(p3 + 1) % n]:
         return False
     # Rewrite positions p1+1 .. p3 as the two runs in their new order.
     k = 0
     for step in range(2):
-        run = order_run[step]
-        for r in range(length[run]):
-            q = (start[run] + (length[run] - 1 - r)) % n if order_rev[step] else (start[run] + r) % n
-            buf[k] = t[q]
+        on_a = first_a == (step == 0)
+        rev = rev_first if step == 0 else rev_second
+        s0 = (p1 + 1) % n if on_a else (p2 + 1) % n
+        ln = (p2 - p1) % n if on_a else (p3 - p2) % n
+        for r in range(ln):
+            buf[k] = t[(s0 + (ln - 1 - r)) % n] if rev else t[(s0 + r) % n]
             k += 1
     for r in range(k):
         q = (p1 + 1 + r) % n
