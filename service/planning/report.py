@@ -9,14 +9,14 @@ other (tests/recompute.py does so independently from the request).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
 from service.domain import cost as cm
-from service.domain.problem import DEPOT, Problem, nodes_of
+from service.domain.problem import DEPOT, Problem
 from service.domain.schemas import (
     Leg,
-    LegEdge,
     Load,
     NodeId,
     PlanRequest,
@@ -72,11 +72,10 @@ def report(
 
     out: list[Route] = []
     for q, r in enumerate(moving):
-        legs = [
-            _leg(problem, request, r, k, i, j, arcs[q][k] if g is not None else None,
-                 own[q] if own else None, total, kappa)
-            for k, (i, j) in enumerate(zip(r.places[:-1], r.places[1:]))
-        ]
+        if g is None:
+            legs = [_metric_leg(problem, r, k, i, j) for k, (i, j) in enumerate(pairwise(r.places))]
+        else:
+            legs = _graph_legs(problem, request, r, arcs[q], own[q], total, kappa)
         cargo = [request.cargo[p - 1] for p in r.stops]
         out.append(Route(
             agv=r.agv,
@@ -121,35 +120,48 @@ def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
     return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL
 
 
-def _leg(problem, request, route, k, i, j, leg_arcs, own, total, kappa) -> Leg:
+_EDGE_FIELDS = ("source", "target", "edge", "length", "free_flow_time", "traffic", "congestion")
+
+
+def _metric_leg(problem: Problem, route: PlannedRoute, k: int, i: int, j: int) -> Leg:
     last = k == len(route.places) - 2
-    ends = dict(from_=_name(problem, route, i, False), to=_name(problem, route, j, last))
-    if leg_arcs is None:
-        con = float(problem.congestion[i, j])
-        return Leg(**ends, path=None, edges=None, distance=float(problem.distance[i, j]),
-                   handling=float(problem.cost[i, j]) - con, congestion=con,
-                   induced_congestion=0.0, cost=float(problem.cost[i, j]))
-    g = problem.graph
-    nodes = nodes_of(g, leg_arcs, int(problem.stop_nodes[i]))
-    e = g.arc_edge[leg_arcs]
+    con = float(problem.congestion[i, j])
+    return Leg(from_=_name(problem, route, i, False), to=_name(problem, route, j, last), path=None, edges=None,
+               distance=float(problem.distance[i, j]), handling=float(problem.cost[i, j]) - con, congestion=con,
+               induced_congestion=0.0, cost=float(problem.cost[i, j]))
+
+
+def _graph_legs(problem: Problem, request: PlanRequest, route: PlannedRoute, legs: list[np.ndarray],
+                own: np.ndarray, total: np.ndarray, kappa: float) -> list[Leg]:
+    """The route's legs over the warehouse graph. The figures of all its edges are computed
+    at once, then cut into legs: per-leg numpy calls were most of a 500-stop report."""
+    g, c = problem.graph, request.cost_model
+    ids = g.ids
+    bounds = np.cumsum([0, *map(len, legs)]).tolist()
+    arcs = np.concatenate(legs) if legs else np.zeros(0, np.int64)
+    e = g.arc_edge[arcs]
     others = total[e] - own[e]  # an AGV does not congest itself
     traffic = cm.met_traffic(g.edge_traffic[e], others, kappa)
     con = g.congestion(e, traffic)
     extra = g.congestion(e, kappa * others)
     length = g.edge_length[e]
-    # Built without validation: every field is a float or int made here or a node id the
-    # request's validation already checked, and validating thousands of leg edges was
-    # half the report's time (24 of 48 ms on 500 graph stops).
-    free_flow, e_ints = g.edge_time[e].tolist(), e.tolist()
-    length_l, traffic_l, con_l = length.tolist(), traffic.tolist(), con.tolist()
-    edges = [
-        LegEdge.model_construct(source=g.ids[u], target=g.ids[v], edge=e_ints[q], length=length_l[q],
-                                free_flow_time=free_flow[q], traffic=traffic_l[q], congestion=con_l[q])
-        for q, (u, v) in enumerate(zip(nodes[:-1], nodes[1:]))
-    ]
-    distance, congestion, induced = float(length.sum()), float(con.sum()), float(extra.sum())
-    (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
-    c = request.cost_model
-    hand = float(cm.pair_handling(distance, (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2, c.alpha, c.beta, c.gamma))
-    return Leg(**ends, path=[g.ids[v] for v in nodes], edges=edges, distance=distance, handling=hand,
-               congestion=congestion, induced_congestion=induced, cost=hand + congestion)
+    tails, heads = g.arc_src[arcs].tolist(), g.weight.indices[arcs].tolist()
+    columns = (e.tolist(), length.tolist(), g.edge_time[e].tolist(), traffic.tolist(), con.tolist())
+    out = []
+    places = route.places
+    for k, (i, j) in enumerate(pairwise(places)):
+        s, t = bounds[k], bounds[k + 1]
+        path = [ids[v] for v in ([tails[s], *heads[s:t]] if t > s else [int(problem.stop_nodes[i])])]
+        # One validation of the leg from plain lists and dicts (pydantic-core, in Rust):
+        # a tenth of the time of a LegEdge built in Python, with or without its checks.
+        edges = [dict(zip(_EDGE_FIELDS, row))
+                 for row in zip(path[:-1], path[1:], *(col[s:t] for col in columns))]
+        distance, congestion, induced = float(length[s:t].sum()), float(con[s:t].sum()), float(extra[s:t].sum())
+        (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
+        hand = float(cm.pair_handling(distance, (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2, c.alpha, c.beta, c.gamma))
+        out.append(Leg.model_validate({
+            "from": _name(problem, route, i, False), "to": _name(problem, route, j, k == len(places) - 2),
+            "path": path, "edges": edges, "distance": distance, "handling": hand, "congestion": congestion,
+            "induced_congestion": induced, "cost": hand + congestion,
+        }))
+    return out
