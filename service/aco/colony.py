@@ -243,8 +243,9 @@ def solve(
                 it_tour, it_cost = best_tour.copy(), best_cost
             done = 0
             while done < kicks:
-                # Until a kick has been timed, only a few: nothing says yet what one costs.
-                size = min(chunk if took["kick"] > 0.0 else 8, kicks - done)
+                # Until a kick has been timed, only one: nothing says yet what one costs (the
+                # first few after an ant's partial descent took 4 ms each on 1,000 stops).
+                size = min(chunk if took["kick"] > 0.0 else 1, kicks - done)
                 if out_of_time("kick", size):
                     break
                 seed_k = int(rng.integers(2**31))
