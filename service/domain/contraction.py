@@ -80,7 +80,10 @@ def contract(graph: WarehouseGraph, places: np.ndarray, enabled: bool = True) ->
     src = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
     # Undirected neighbour lists (distinct neighbours, no self loops).
     a, b = np.minimum(src, indices), np.maximum(src, indices)
-    pairs = np.unique(np.stack([a[a != b], b[a != b]], axis=1), axis=0) if len(a) else np.zeros((0, 2), np.int64)
+    # Distinct pairs by one int64 key each: np.unique(axis=0) sorts rows as records, ten
+    # times slower; the keys sort in the same (a, b) order.
+    keys = np.unique(a[a != b] * n + b[a != b])
+    pairs = np.stack([keys // n, keys % n], axis=1)
     u = np.concatenate([pairs[:, 0], pairs[:, 1]])
     v = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.lexsort((v, u))
