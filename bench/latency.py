@@ -5,8 +5,8 @@
 
 1. Default requests (no solver options) for generated 100- and 200-cargo warehouses:
    wall time per request and the plan's gap vs LKH-3 on the same cost matrix.
-2. Small limits: 25 ms for 100 cargo, 150 ms for 500 cargo, 100 ms for TSP1000: wall
-   time against 1.1 x the limit + 20 ms.
+2. Small limits: 25 ms for 100 cargo, 150 ms for 500 cargo, 100 ms for TSP1000 (and
+   300 ms for TSP2000): wall time against 1.1 x the limit + 20 ms.
 
 Wall time is measured at the client, from sending the request to reading the answer;
 LKH-3 (elkai) runs in this process between requests, never during one.
@@ -35,6 +35,8 @@ LIMITS = {  # name -> (body for a seed, time limit ms)
     "wh100 @ 25 ms": (lambda s: warehouse_request(100, s, levels=4), 25),
     "wh500 @ 150 ms": (lambda s: warehouse_request(500, s, levels=4, aisles=20, slots=40), 150),
     "tsp1000 @ 100 ms": (lambda s: tsp_request(tsp_coords(1000, s)), 100),
+    # Beyond the targets: 2,000 stops are where huge-page stalls showed (RESULTS).
+    "tsp2000 @ 300 ms": (lambda s: tsp_request(tsp_coords(2000, s)), 300),
 }
 
 

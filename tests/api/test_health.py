@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from types import SimpleNamespace
 
 from fastapi.testclient import TestClient
@@ -38,6 +41,18 @@ def test_the_warm_heap_is_frozen(tmp_path, monkeypatch):
     with TestClient(create_app(Settings(model_store=tmp_path / "none", warmup=True))) as c:
         wait_ready(c)
     assert "plan" in events and events[-1] == "freeze"
+
+
+def test_the_service_keeps_numpy_off_huge_pages():
+    """Importing the service turns off numpy's huge-page requests before numpy loads (a
+    2,000-stop plan stalled 500 ms in the kernel's compaction with them); an operator's
+    own NUMPY_MADVISE_HUGEPAGE is left alone."""
+    probe = "import service, numpy._core.multiarray as m; print(m._set_madvise_hugepage(False))"
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    run = lambda env: subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,  # noqa: E731
+                                     text=True, check=True).stdout.strip()
+    assert run(env) == "False"
+    assert run({**env, "NUMPY_MADVISE_HUGEPAGE": "1"}) == "True"
 
 
 def test_readyz_503_until_warm(tmp_path):
