@@ -41,10 +41,12 @@ class Settings(BaseSettings):
     max_iterations: int = Field(100_000, gt=0)
     max_ants: int = Field(1_024, gt=0)
     candidates: int = Field(12, ge=2, description="Candidate-list size per stop")
-    # Convergence stop (tuned on generated warehouses and TSP, bench/RESULTS.md): no better
-    # plan for this many iterations and for this share of the time spent so far.
-    converge_iterations: int = Field(6, ge=1)
-    converge_share: float = Field(0.35, gt=0, lt=1)
+    # Convergence stop (tuned on generated warehouses, `python -m bench.convergence`,
+    # bench/RESULTS.md): no better plan for this many iterations and for this share of the
+    # time spent so far. 4 and 0.5 halve 200 cargo's time against 6 and 0.35 at the same
+    # gap, and keep 500 cargo's gap: the share holds on while large searches improve.
+    converge_iterations: int = Field(4, ge=1)
+    converge_share: float = Field(0.5, gt=0, lt=1)
     fleet_converge_iterations: int = Field(10, ge=1)
     fleet_converge_share: float = Field(0.5, gt=0, lt=1)
 
