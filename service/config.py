@@ -42,11 +42,13 @@ class Settings(BaseSettings):
     max_ants: int = Field(1_024, gt=0)
     candidates: int = Field(12, ge=2, description="Candidate-list size per stop")
     # Convergence stop (tuned on generated warehouses, `python -m bench.convergence`,
-    # bench/RESULTS.md): no better plan for this many iterations and for this share of the
-    # time spent so far. 4 and 0.5 halve 200 cargo's time against 6 and 0.35 at the same
-    # gap, and keep 500 cargo's gap: the share holds on while large searches improve.
+    # bench/RESULTS.md): no better plan for max(converge_iterations, stops /
+    # converge_stops_per_iteration) iterations and for converge_share of the time spent.
+    # Small searches lose nothing from 4 iterations (200 cargo: 136 instead of 184 ms at
+    # the same gap); 500 cargo lost 0.03 points below 6, hence the patience that grows.
     converge_iterations: int = Field(4, ge=1)
-    converge_share: float = Field(0.5, gt=0, lt=1)
+    converge_stops_per_iteration: int = Field(85, ge=1)
+    converge_share: float = Field(0.35, gt=0, lt=1)
     fleet_converge_iterations: int = Field(10, ge=1)
     fleet_converge_share: float = Field(0.5, gt=0, lt=1)
 

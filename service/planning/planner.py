@@ -7,6 +7,7 @@ colony; a fleet request goes to the fleet colony, whose routes congest each othe
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 import uuid
@@ -140,7 +141,7 @@ class Planner:
             if converging:
                 s = self.settings
                 k, f = ((s.fleet_converge_iterations, s.fleet_converge_share) if fleet_plan
-                        else (s.converge_iterations, s.converge_share))
+                        else (converge_patience(s, problem.n), s.converge_share))
                 criteria.append(NoImprovement(k, f, start=start))
             if cancel is not None:
                 criteria.append(Cancelled(cancel))
@@ -263,6 +264,11 @@ class Planner:
             beta=beta if beta is not None else ColonyParams.beta,
             lin_kernighan=not converging,
         )
+
+
+def converge_patience(settings: Settings, n: int) -> int:
+    """Iterations without a better plan before a search of n stops has converged."""
+    return max(settings.converge_iterations, math.ceil(n / settings.converge_stops_per_iteration))
 
 
 def time_limit_ms(settings: Settings, request: PlanRequest) -> int | None:

@@ -12,7 +12,8 @@ from service.api.app import create_app
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import tsp_coords, tsp_request, warehouse_request
-from service.planning.planner import Planner
+from service.planning import planner as planner_module
+from service.planning.planner import Planner, converge_patience
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
@@ -68,6 +69,18 @@ def test_only_searches_to_the_limit_use_lin_kernighan(settings, request_body):
     request = PlanRequest.model_validate(request_body)
     assert not planner._params(request, 10, None, converging=True).lin_kernighan
     assert planner._params(request, 10, None, converging=False).lin_kernighan
+
+
+def test_convergence_patience_grows_with_the_stops(monkeypatch):
+    """At least converge_iterations without a better plan, and one more per
+    converge_stops_per_iteration stops beyond: 500 cargo lost 0.03 points at 4."""
+    s = Settings(warmup=False)
+    assert [converge_patience(s, n) for n in (11, 201, 501, 1001)] == [4, 4, 6, 12]
+    seen = []
+    real = planner_module.NoImprovement
+    monkeypatch.setattr(planner_module, "NoImprovement", lambda k, *a, **kw: seen.append(k) or real(k, *a, **kw))
+    Planner(s).plan(PlanRequest.model_validate(tsp_request(tsp_coords(500, 1), solver={"seed": 1, "time_limit_ms": 100})))
+    assert seen == [6]
 
 
 def test_warehouse_100_cargo_4_levels(client):
