@@ -77,8 +77,13 @@ def test_convergence_patience_grows_with_the_stops(monkeypatch):
     s = Settings(warmup=False)
     assert [converge_patience(s, n) for n in (11, 201, 501, 1001)] == [4, 4, 6, 12]
     seen = []
-    real = planner_module.NoImprovement
-    monkeypatch.setattr(planner_module, "NoImprovement", lambda k, *a, **kw: seen.append(k) or real(k, *a, **kw))
+
+    class Seen(planner_module.NoImprovement):
+        def __init__(self, iterations, *args, **kwargs):
+            seen.append(iterations)
+            super().__init__(iterations, *args, **kwargs)
+
+    monkeypatch.setattr(planner_module, "NoImprovement", Seen)
     Planner(s).plan(PlanRequest.model_validate(tsp_request(tsp_coords(500, 1), solver={"seed": 1, "time_limit_ms": 100})))
     assert seen == [6]
 
