@@ -152,8 +152,8 @@ def _graph_legs(problem: Problem, request: PlanRequest, route: PlannedRoute, leg
     for k, (i, j) in enumerate(pairwise(places)):
         s, t = bounds[k], bounds[k + 1]
         path = [ids[v] for v in ([tails[s], *heads[s:t]] if t > s else [int(problem.stop_nodes[i])])]
-        # One validation of the leg from plain lists and dicts (pydantic-core, in Rust):
-        # a tenth of the time of a LegEdge built in Python, with or without its checks.
+        # One validation of the leg from plain lists and dicts, in pydantic-core: about 1.2 us
+        # an edge, against 3.8 for LegEdge.model_construct (which runs in Python).
         edges = [dict(zip(_EDGE_FIELDS, row))
                  for row in zip(path[:-1], path[1:], *(col[s:t] for col in columns))]
         distance, congestion, induced = float(length[s:t].sum()), float(con[s:t].sum()), float(extra[s:t].sum())
