@@ -6,6 +6,8 @@
 Per instance, LKH-3 (elkai, RUNS=1) on the cost matrix first; then, for every rule
 "k:share[:stops]", the colony searches it as the planner does for a default request
 (expert heuristic, no Lin-Kernighan chains, the default 2 s cap), once per solver seed.
+The planner gives asymmetric costs (one-way sets) a rule of their own: compare the rules
+per set.
 A rule stops once the best cost has not improved for k iterations (or n / stops, if more:
 service.planning.planner.converge_patience) and for that share of the time spent
 (service.aco.NoImprovement). Reported per set and rule: median, 90th percentile and mean
@@ -40,8 +42,7 @@ def search(cost, rule: tuple[int, float, int | None], seed: int, cap: float) -> 
     """(cost, seconds) of one default search under ``rule``."""
     k, share, per = rule
     n = cost.shape[0]
-    patience = k if per is None else converge_patience(
-        Settings(converge_iterations=k, converge_stops_per_iteration=per), n)
+    patience = k if per is None else converge_patience(k, n, per)
     start = time.perf_counter()
     stop = MultipleCriteria([MaxRuntime(cap, start=start), NoImprovement(patience, share, start=start)])
     result = solve(cost, None, ColonyParams(lin_kernighan=False), stop, seed=seed)

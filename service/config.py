@@ -49,6 +49,11 @@ class Settings(BaseSettings):
     converge_iterations: int = Field(4, ge=1)
     converge_stops_per_iteration: int = Field(85, ge=1)
     converge_share: float = Field(0.35, gt=0, lt=1)
+    # Asymmetric costs (one-way aisles) have no 3-opt or Lin-Kernighan moves and improve in
+    # rarer steps: the rule above stopped them at +0.11-0.19% of LKH-3, this one at
+    # +0.05-0.06% in twice the time.
+    converge_iterations_asymmetric: int = Field(8, ge=1)
+    converge_share_asymmetric: float = Field(0.5, gt=0, lt=1)
     fleet_converge_iterations: int = Field(10, ge=1)
     fleet_converge_share: float = Field(0.5, gt=0, lt=1)
 

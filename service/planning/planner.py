@@ -28,6 +28,7 @@ from service.aco import (
     solve,
 )
 from service.aco.fleet import FleetParams, solve_fleet
+from service.aco.matrix import is_symmetric
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -141,7 +142,7 @@ class Planner:
             if converging:
                 s = self.settings
                 k, f = ((s.fleet_converge_iterations, s.fleet_converge_share) if fleet_plan
-                        else (converge_patience(s, problem.n), s.converge_share))
+                        else converge_rule(s, problem.cost))
                 criteria.append(NoImprovement(k, f, start=start))
             if cancel is not None:
                 criteria.append(Cancelled(cancel))
@@ -266,9 +267,20 @@ class Planner:
         )
 
 
-def converge_patience(settings: Settings, n: int) -> int:
-    """Iterations without a better plan before a search of n stops has converged."""
-    return max(settings.converge_iterations, math.ceil(n / settings.converge_stops_per_iteration))
+def converge_patience(iterations: int, n: int, stops_per_iteration: int) -> int:
+    """Iterations without a better plan before a search of n stops has converged: at least
+    ``iterations``, and one per ``stops_per_iteration`` stops on larger searches."""
+    return max(iterations, math.ceil(n / stops_per_iteration))
+
+
+def converge_rule(settings: Settings, cost: np.ndarray) -> tuple[int, float]:
+    """(iterations, share of the time spent) of the convergence stop over ``cost``: more
+    patient on asymmetric costs, whose local search has fewer moves."""
+    s = settings
+    symmetric = is_symmetric(np.ascontiguousarray(cost, dtype=np.float64), 1e-12)
+    k, share = ((s.converge_iterations, s.converge_share) if symmetric
+                else (s.converge_iterations_asymmetric, s.converge_share_asymmetric))
+    return converge_patience(k, cost.shape[0], s.converge_stops_per_iteration), share
 
 
 def time_limit_ms(settings: Settings, request: PlanRequest) -> int | None:

@@ -71,21 +71,26 @@ def test_only_searches_to_the_limit_use_lin_kernighan(settings, request_body):
     assert planner._params(request, 10, None, converging=False).lin_kernighan
 
 
-def test_convergence_patience_grows_with_the_stops(monkeypatch):
+def test_convergence_patience_grows_with_the_stops_and_asymmetry(monkeypatch):
     """At least converge_iterations without a better plan, and one more per
-    converge_stops_per_iteration stops beyond: 500 cargo lost 0.03 points at 4."""
+    converge_stops_per_iteration stops beyond (500 cargo lost 0.03 points at 4); asymmetric
+    costs, with fewer moves, get the longer rule."""
     s = Settings(warmup=False)
-    assert [converge_patience(s, n) for n in (11, 201, 501, 1001)] == [4, 4, 6, 12]
+    assert [converge_patience(4, n, 85) for n in (11, 201, 501, 1001)] == [4, 4, 6, 12]
     seen = []
 
     class Seen(planner_module.NoImprovement):
-        def __init__(self, iterations, *args, **kwargs):
-            seen.append(iterations)
-            super().__init__(iterations, *args, **kwargs)
+        def __init__(self, iterations, share, *args, **kwargs):
+            seen.append((iterations, share))
+            super().__init__(iterations, share, *args, **kwargs)
 
     monkeypatch.setattr(planner_module, "NoImprovement", Seen)
-    Planner(s).plan(PlanRequest.model_validate(tsp_request(tsp_coords(500, 1), solver={"seed": 1, "time_limit_ms": 100})))
-    assert seen == [6]
+    planner = Planner(s)
+    planner.plan(PlanRequest.model_validate(tsp_request(tsp_coords(500, 1), solver={"seed": 1, "time_limit_ms": 100})))
+    one_way = warehouse_request(30, seed=5, levels=2, aisles=6, slots=12, one_way=True,
+                                solver={"seed": 1, "time_limit_ms": 100})
+    planner.plan(PlanRequest.model_validate(one_way))
+    assert seen == [(6, s.converge_share), (s.converge_iterations_asymmetric, s.converge_share_asymmetric)]
 
 
 def test_warehouse_100_cargo_4_levels(client):
