@@ -44,9 +44,10 @@ class Settings(BaseSettings):
     # Convergence stop (tuned on generated warehouses, `python -m bench.convergence`,
     # bench/RESULTS.md): no better plan for max(converge_iterations, stops /
     # converge_stops_per_iteration) iterations and for converge_share of the time spent.
-    # Small searches lose nothing from 4 iterations (200 cargo: 136 instead of 184 ms at
-    # the same gap); 500 cargo lost 0.03 points below 6, hence the patience that grows.
-    converge_iterations: int = Field(4, ge=1)
+    # Small searches lose next to nothing from 3 iterations (200 cargo: a p50 of 78-85 ms
+    # instead of 163-184 at 6, for 0.01 points); 500 cargo lost 0.03 points below 6, hence
+    # the patience that grows.
+    converge_iterations: int = Field(3, ge=1)
     converge_stops_per_iteration: int = Field(85, ge=1)
     converge_share: float = Field(0.35, gt=0, lt=1)
     # Asymmetric costs (one-way aisles) have no 3-opt or Lin-Kernighan moves and improve in
