@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from service.domain.graph import WarehouseGraph, arc_between, dijkstra_places, dijkstra_to
+from service.domain.graph import WarehouseGraph, arc_between, dijkstra_places, dijkstra_to, undirected_pairs
 
 
 @dataclass(frozen=True)
@@ -79,11 +79,7 @@ def contract(graph: WarehouseGraph, places: np.ndarray, enabled: bool = True) ->
     indices = graph.weight.indices.astype(np.int64)
     src = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
     # Undirected neighbour lists (distinct neighbours, no self loops).
-    a, b = np.minimum(src, indices), np.maximum(src, indices)
-    # Distinct pairs by one int64 key each: np.unique(axis=0) sorts rows as records, ten
-    # times slower; the keys sort in the same (a, b) order.
-    keys = np.unique(a[a != b] * n + b[a != b])
-    pairs = np.stack([keys // n, keys % n], axis=1)
+    pairs = undirected_pairs(src, indices, n)
     u = np.concatenate([pairs[:, 0], pairs[:, 1]])
     v = np.concatenate([pairs[:, 1], pairs[:, 0]])
     order = np.lexsort((v, u))

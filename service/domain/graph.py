@@ -140,6 +140,15 @@ def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
     )
 
 
+def undirected_pairs(u: np.ndarray, v: np.ndarray, n: int) -> np.ndarray:
+    """(P, 2) int64: the distinct node pairs {u, v} as (lower, higher) rows, sorted, self
+    loops dropped. One int64 key per pair: np.unique(axis=0) sorts rows as records, ten
+    times slower, and the keys sort in the same order."""
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    keys = np.unique(lo[lo != hi].astype(np.int64) * n + hi[lo != hi])
+    return np.stack([keys // n, keys % n], axis=1)
+
+
 @nb.njit(cache=True, nogil=True)
 def arc_between(indptr, indices, u, v):  # pragma: no cover - compiled
     """The CSR position of the arc u -> v, -1 if there is none."""

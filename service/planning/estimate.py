@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.domain.graph import undirected_pairs
 from service.domain.schemas import PlanRequest, Point
 
 # Seconds per search step; per edge read into the graph; per place pair of the matrices
@@ -57,10 +58,8 @@ def estimate(request: PlanRequest) -> Estimate:
     m = len(wh.edges)
     ends = np.fromiter((index.get(v, -1) for e in wh.edges for v in (e.source, e.target)), np.int64, 2 * m)
     ends = ends.reshape(-1, 2) if m else np.zeros((0, 2), np.int64)
-    ends = ends[(ends >= 0).all(axis=1) & (ends[:, 0] != ends[:, 1])]
-    lo, hi = ends.min(axis=1), ends.max(axis=1)
-    keys = np.unique(lo * n + hi)  # distinct undirected pairs (np.unique(axis=0) is ten times slower)
-    pairs = np.stack([keys // n, keys % n], axis=1)
+    ends = ends[(ends >= 0).all(axis=1)]
+    pairs = undirected_pairs(ends[:, 0], ends[:, 1], n)
     degree = np.bincount(pairs.ravel(), minlength=n)
     kept = min(n, int((degree != 2).sum()) + places)
     # Each kept node has about as many super-arcs as neighbours; each direction one.
