@@ -117,10 +117,9 @@ def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state):  # pragma: n
             if delta < -_EPS:
                 if asym:
                     _reverse(t, pos, p, q)
+                    _prefix(t, cost, F, B)
                 else:
                     _reverse_shorter(t, pos, p, q)
-                if asym:
-                    _prefix(t, cost, F, B)
                 _push(a, queue, inq, state)
                 _push(b, queue, inq, state)
                 _push(c, queue, inq, state)
@@ -302,38 +301,29 @@ def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
         return False
     if (p2 - p1) % n > (p3 - p1) % n:  # sort the cuts from p1
         p2, p3 = p3, p2
-    # Runs by positions: A = p1+1..p2, B = p2+1..p3, C = p3+1..p1.
-    a0, a1, b0, b1 = t[(p1 + 1) % n], t[p2], t[(p2 + 1) % n], t[p3]
+    # Runs by positions: A = p1+1..p2, B = p2+1..p3, C = p3+1..p1; each as (start
+    # position, length, first stop, last stop).
+    run_a = ((p1 + 1) % n, (p2 - p1) % n, t[(p1 + 1) % n], t[p2])
+    run_b = ((p2 + 1) % n, (p3 - p2) % n, t[(p2 + 1) % n], t[p3])
     # Follow from C's last stop: its partner must start (or end) A or B.
     y = _partner(t[p1], t1, t2, t3, t4, t5, t6)
-    if y == a0 or y == a1:
-        first_a, rev_first = True, y == a1
-        x = a0 if rev_first else a1
-        y = _partner(x, t1, t2, t3, t4, t5, t6)
-        if y != b0 and y != b1:
-            return False  # back to C before visiting B: two cycles
-        rev_second = y == b1
-        x = b0 if rev_second else b1
-    elif y == b0 or y == b1:
-        first_a, rev_first = False, y == b1
-        x = b0 if rev_first else b1
-        y = _partner(x, t1, t2, t3, t4, t5, t6)
-        if y != a0 and y != a1:
-            return False
-        rev_second = y == a1
-        x = a0 if rev_second else a1
+    if y == run_a[2] or y == run_a[3]:
+        first, second = run_a, run_b
+    elif y == run_b[2] or y == run_b[3]:
+        first, second = run_b, run_a
     else:
         return False
+    rev_first = y == first[3]
+    y = _partner(first[2] if rev_first else first[3], t1, t2, t3, t4, t5, t6)
+    if y != second[2] and y != second[3]:
+        return False  # back to C before visiting the other run: two cycles
+    rev_second = y == second[3]
     # The last run's far end must lead back to C's first stop.
-    if _partner(x, t1, t2, t3, t4, t5, t6) != t[(p3 + 1) % n]:
+    if _partner(second[2] if rev_second else second[3], t1, t2, t3, t4, t5, t6) != t[(p3 + 1) % n]:
         return False
     # Rewrite positions p1+1 .. p3 as the two runs in their new order.
     k = 0
-    for step in range(2):
-        on_a = first_a == (step == 0)
-        rev = rev_first if step == 0 else rev_second
-        s0 = (p1 + 1) % n if on_a else (p2 + 1) % n
-        ln = (p2 - p1) % n if on_a else (p3 - p2) % n
+    for s0, ln, rev in ((first[0], first[1], rev_first), (second[0], second[1], rev_second)):
         for r in range(ln):
             buf[k] = t[(s0 + (ln - 1 - r)) % n] if rev else t[(s0 + r) % n]
             k += 1
