@@ -71,14 +71,11 @@ def normalised_power(eta, beta, reciprocal=False):  # pragma: no cover - compile
     # loop above the whole pass ran unvectorised, 20-28 ms instead of 3-4 on 1,000 stops.
     # y * y is the correctly rounded square (numba's pow was off by an ulp on 0.07% of
     # entries).
-    if beta == 2.0:
+    if beta != 1.0:
         for i in range(n):
             for j in range(m):
-                out[i, j] = max(out[i, j] * out[i, j], 1e-300)
-    elif beta != 1.0:
-        for i in range(n):
-            for j in range(m):
-                out[i, j] = max(out[i, j] ** beta, 1e-300)
+                y = out[i, j]
+                out[i, j] = max(y * y if beta == 2.0 else y**beta, 1e-300)
     return out
 
 
