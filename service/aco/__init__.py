@@ -1,6 +1,6 @@
 """Batched ACO (Eq. 2-5) with compiled local search. Pure numerics: numpy and numba only."""
 
-from service.aco.colony import ColonyParams, Result, solve, solve_ils
+from service.aco.colony import ColonyParams, Result, solve, solve_ils, symmetric_costs
 from service.aco.stop import Cancelled, MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement, StoppingCriterion
 
 __all__ = [
@@ -14,4 +14,5 @@ __all__ = [
     "StoppingCriterion",
     "solve",
     "solve_ils",
+    "symmetric_costs",
 ]

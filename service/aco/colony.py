@@ -98,7 +98,9 @@ def _normalise_eta(eta: np.ndarray | None, beta: float, cost: np.ndarray | None 
     return normalised_power(np.ascontiguousarray(eta, dtype=np.float64), float(beta), False)
 
 
-def _is_symmetric(cost: np.ndarray) -> bool:
+def symmetric_costs(cost: np.ndarray) -> bool:
+    """Whether cost[i, j] == cost[j, i] everywhere (to 1e-12): the 3-opt and Lin-Kernighan
+    moves, and the stop's patience, depend on it."""
     return bool(is_symmetric(np.ascontiguousarray(cost, dtype=np.float64), 1e-12))
 
 
@@ -109,7 +111,7 @@ class LocalSearch:
     def __init__(self, cost: np.ndarray, k: int, deep: bool = True):
         self.cost = np.ascontiguousarray(cost, dtype=np.float64)
         self.deep = deep  # Lin-Kernighan chains too
-        self.asym = not _is_symmetric(cost)
+        self.asym = not symmetric_costs(cost)
         self.cand = candidate_lists(cost, k, largest=False)
         self.cand_in = candidate_lists(cost.T, k, largest=False) if self.asym else self.cand
 
@@ -188,7 +190,7 @@ def solve(
     eta_b = _normalise_eta(eta, params.beta, cost)
     cand = candidate_lists(eta_b, params.candidates, largest=True)
     ls = LocalSearch(cost, params.candidates, params.lin_kernighan) if params.local_search else None
-    symmetric = not ls.asym if ls is not None else _is_symmetric(cost)
+    symmetric = not ls.asym if ls is not None else symmetric_costs(cost)
     kicks = n if params.ils_kicks < 0 else params.ils_kicks
     segment = kick_segment(n, params.max_segment, remaining(stop))
     # Between the steps of an iteration: stop when the clock has run out, or when it would

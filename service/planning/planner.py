@@ -26,9 +26,9 @@ from service.aco import (
     NoImprovement,
     Result,
     solve,
+    symmetric_costs,
 )
 from service.aco.fleet import FleetParams, solve_fleet
-from service.aco.matrix import is_symmetric
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -277,8 +277,7 @@ def converge_rule(settings: Settings, cost: np.ndarray) -> tuple[int, float]:
     """(iterations, share of the time spent) of the convergence stop over ``cost``: more
     patient on asymmetric costs, whose local search has fewer moves."""
     s = settings
-    symmetric = is_symmetric(np.ascontiguousarray(cost, dtype=np.float64), 1e-12)
-    k, share = ((s.converge_iterations, s.converge_share) if symmetric
+    k, share = ((s.converge_iterations, s.converge_share) if symmetric_costs(cost)
                 else (s.converge_iterations_asymmetric, s.converge_share_asymmetric))
     return converge_patience(k, cost.shape[0], s.converge_stops_per_iteration), share
 
