@@ -2,7 +2,8 @@
 
     python -m bench.fleet cvrp --seconds 5                  # X instances with 100-300 customers
     python -m bench.fleet cvrp --seconds 5 --names X-n101-k25 X-n251-k28
-    python -m bench.fleet warehouse --seconds 5 --blind-seconds 30
+    python -m bench.fleet warehouse --seconds 5 --blind-seconds 30       # report seeds
+    python -m bench.fleet warehouse --seeds 1 2 3 --sets hot-k16          # tuning seeds
 
 ``cvrp``: each X instance (rounded euclidean distances, as the best-known solutions are
 costed) goes through the service's planner as a matrix-metric fleet request with
@@ -10,12 +11,19 @@ costed) goes through the service's planner as a matrix-metric fleet request with
 (exploration level 5, timeout = the budget) get the same budget, one after the other.
 Gap = cost / best-known - 1.
 
-``warehouse``: generated 3-level warehouses with narrow lifts (capacity 2-3), the fleet
-starting at the depot. The congestion-blind plan is PyVRP's on the static leg costs
-(given ``--blind-seconds``), scored by the service's cost model with the congestion its
-routes cause each other; beside it the service with ``agv_traffic`` 0 (equally blind,
-scored the same way) and the service as it plans (``agv_traffic`` 1), each given
-``--seconds``.
+``warehouse``: the fleet families of :mod:`bench.families` (sparse to dense aisles,
+weight and size both binding, hot aisles over capacity, lifts of capacity 2, one-way
+aisles, 8-30 AGVs), each at its report seeds. Per instance:
+
+- PyVRP's congestion-blind plan on the static leg costs (``--blind-seconds``), scored by
+  the service's cost model with the congestion its routes cause each other;
+- the same plan with every leg re-routed by best response to the other routes' flows
+  (``service.planning.fleet.reroute``, up to ``--reroute-rounds`` sweeps, PyVRP's
+  sequences kept): the peer that congestion-aware planning must beat, or it is only
+  path choice;
+- static costs at equal time: PyVRP and the service with ``agv_traffic`` 0, both given
+  ``--seconds``, compared on the leg costs alone;
+- the service as it plans (a default request with ``time_limit_ms`` = ``--seconds``).
 """
 
 from __future__ import annotations
@@ -34,20 +42,15 @@ from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
+from service.planning.fleet import reroute
 from service.planning.planner import Planner
-from service.planning.report import PlannedRoute, report
+from service.planning.report import PlannedRoute, leg_arcs, report
+
+from bench.families import FAMILIES, REPORT_SEEDS, TUNING_SEEDS, family_request
 
 ROOT = Path(__file__).resolve().parent.parent
 CVRP_X = ROOT.parent / "shared" / "bench-data" / "cvrp-x"
-
-# name -> (cargo, AGVs, one-way aisles)
-WAREHOUSE_SETS = {
-    "wh200-k8": (200, 8, False),
-    "wh300-k16": (300, 16, False),
-    "wh400-k30": (400, 30, False),
-    "wh300-k16-oneway": (300, 16, True),
-}
-
+_SCALE = 1000.0  # leg costs and loads as PyVRP's integers
 
 # ------------------------------------------------------------------ CVRPLIB X
 
@@ -212,18 +215,21 @@ def blind_pyvrp(body: dict, seconds: float, seed: int) -> list[PlannedRoute]:
     req = PlanRequest.model_validate(body)
     problem = build_problem(req)
     n = problem.n
-    scale = 1000.0
-    cost = np.rint(problem.cost[:n, :n] * scale).astype(np.int64)
+    cost = np.rint(problem.cost[:n, :n] * _SCALE).astype(np.int64)
     np.fill_diagonal(cost, 0)
-    locations = [pyvrp.Location(0, 0) for _ in range(n)]
-    # Integer loads: demands rounded up, capacities down, so PyVRP's plans stay feasible.
-    clients = [pyvrp.Client(location=i, delivery=[int(np.ceil(c.weight * 10)), 1])
+    # Integer loads per capacity dimension the fleet limits: demands rounded up, capacities
+    # down (x 1000), so PyVRP's plans stay feasible for the service's own checks.
+    dims = [d for d in ("weight", "size", "items") if getattr(req.agvs[0].capacity, d) is not None]
+    scale = {"weight": _SCALE, "size": _SCALE, "items": 1}
+    amount = lambda c, d: 1.0 if d == "items" else getattr(c, d)  # noqa: E731
+    clients = [pyvrp.Client(location=i, delivery=[int(np.ceil(amount(c, d) * scale[d] - 1e-9)) for d in dims])
                for i, c in enumerate(req.cargo, start=1)]
     cap = req.agvs[0].capacity
-    vehicle = pyvrp.VehicleType(num_available=len(req.agvs), capacity=[int(cap.weight * 10), int(cap.items)])
-    data = pyvrp.ProblemData(locations=locations, clients=clients, depots=[pyvrp.Depot(location=0)],
-                             vehicle_types=[vehicle], distance_matrices=[cost],
-                             duration_matrices=[np.zeros_like(cost)])
+    vehicle = pyvrp.VehicleType(num_available=len(req.agvs),
+                                capacity=[int(np.floor(getattr(cap, d) * scale[d] + 1e-9)) for d in dims])
+    data = pyvrp.ProblemData(locations=[pyvrp.Location(0, 0) for _ in range(n)], clients=clients,
+                             depots=[pyvrp.Depot(location=0)], vehicle_types=[vehicle],
+                             distance_matrices=[cost], duration_matrices=[np.zeros_like(cost)])
     res = pyvrp.solve(data, stop=MaxRuntime(seconds), seed=seed, display=False)
     # Client activities are numbered by client; client k sits at location and place k + 1.
     routes = [[a.idx + 1 for a in r.schedule() if a.is_client()] for r in res.best.routes()]
@@ -231,62 +237,126 @@ def blind_pyvrp(body: dict, seconds: float, seed: int) -> list[PlannedRoute]:
     return [PlannedRoute(agv=a.id, places=[0, *stops, 0]) for a, stops in zip(req.agvs, routes)]
 
 
+def static_cost(problem, routes: list[PlannedRoute]) -> float:
+    """The plan's leg costs alone (Eq. 9 on each leg's default path, no flows)."""
+    return float(sum(problem.cost[i, j] for r in routes for i, j in zip(r.places[:-1], r.places[1:])))
+
+
+def lift_utilisation(problem, request: PlanRequest, routes: list[PlannedRoute]) -> float:
+    """Highest (traffic + kappa * traversals) / capacity over the lifts (edges between levels)."""
+    g = problem.graph
+    used = [g.arc_edge[np.concatenate(legs)] for r in routes if r.stops and (legs := leg_arcs(problem, r))]
+    flow = np.bincount(np.concatenate(used), minlength=len(g.edge_length)) if used else np.zeros(len(g.edge_length))
+    ends = np.array([(g.index[e.source], g.index[e.target]) for e in request.warehouse.edges])
+    lift = g.xyz[ends[:, 0], 2] != g.xyz[ends[:, 1], 2]
+    load = (g.edge_traffic + request.cost_model.agv_traffic * flow) / g.edge_capacity
+    return float(load[lift].max()) if lift.any() else 0.0
+
+
+def _score(problem, req: PlanRequest, routes: list[PlannedRoute], seconds: float) -> dict:
+    _, t = report(problem, req, routes, [])
+    return {"cost": t.cost, "static": static_cost(problem, routes), "induced": t.induced_congestion,
+            "lift_util": lift_utilisation(problem, req, routes), "seconds": seconds}
+
+
+def _service(planner: Planner, body: dict, problem, **cost_model) -> tuple[list[PlannedRoute], float, dict]:
+    body = dict(body, cost_model={**body.get("cost_model", {}), **cost_model})
+    req = PlanRequest.model_validate(body)
+    t = time.perf_counter()
+    resp = planner.plan(req)
+    elapsed = time.perf_counter() - t
+    if resp.unassigned:
+        raise RuntimeError(f"{len(resp.unassigned)} cargo unassigned")
+    index = {c.id: k for k, c in enumerate(req.cargo, start=1)}
+    routes = [PlannedRoute(agv=r.agv, places=[0, *(index[x] for x in r.stops), 0]) for r in resp.routes]
+    return routes, elapsed, {"stopped_by": resp.solver.stopped_by, "iterations": resp.solver.iterations,
+                             "cost": resp.totals.cost, "induced": resp.totals.induced_congestion}
+
+
 def bench_warehouse(args: argparse.Namespace) -> None:
     planner = Planner(Settings(warmup=False))
     planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300})))  # warm
+    solver = {"time_limit_ms": int(args.seconds * 1000), "seed": args.seed}
+    if args.no_stop:
+        solver["stop_when_converged"] = False
     rows = []
     for name in args.sets:
-        n, k, one_way = WAREHOUSE_SETS[name]
-        for i in range(args.instances):
-            seed = args.seed + i
-            body = fleet_request(n, k, seed, one_way=one_way, solver={"time_limit_ms": int(args.seconds * 1000),
-                                                                        "seed": args.seed})
+        for seed in args.seeds:
+            body = family_request(name, seed, solver=solver)
             req = PlanRequest.model_validate(body)
             problem = build_problem(req)
+            limits = [np.inf if a.max_distance is None else a.max_distance for a in req.agvs]
             t = time.perf_counter()
             blind = blind_pyvrp(body, args.blind_seconds, args.seed)
             blind_t = time.perf_counter() - t
-            _, b = report(problem, req, blind, [])
-            plain = dict(body, cost_model={**body.get("cost_model", {}), "agv_traffic": 0.0})
-            r0 = planner.plan(PlanRequest.model_validate(plain))
-            routes0 = [PlannedRoute(agv=r.agv, places=_places(req, r)) for r in r0.routes]
-            _, s0 = report(problem, req, routes0, [])
-            r1 = planner.plan(req)
+            t = time.perf_counter()
+            rerouted = reroute(problem, req, blind, limits, rounds=args.reroute_rounds)
+            reroute_t = time.perf_counter() - t
+            t = time.perf_counter()
+            equal = blind_pyvrp(body, args.seconds, args.seed)
+            equal_t = time.perf_counter() - t
+            static, static_t, static_info = _service(planner, body, problem, agv_traffic=0.0)
+            # The service's routes as it reports them: legs re-routed around the others' flow.
+            resp = planner.plan(req)
+            if resp.unassigned:
+                raise RuntimeError(f"{name}/{seed}: {len(resp.unassigned)} cargo unassigned")
             row = {
-                "set": name, "seed": seed, "n": n, "agvs": k,
-                "blind": {"cost": b.cost, "induced": b.induced_congestion, "util": b.max_utilisation,
-                          "seconds": blind_t},
-                "nahaco-kappa0": {"cost": s0.cost, "induced": s0.induced_congestion, "util": s0.max_utilisation,
-                                  "seconds": r0.solver.elapsed_ms / 1000},
-                "nahaco": {"cost": r1.totals.cost, "induced": r1.totals.induced_congestion,
-                           "util": r1.totals.max_utilisation, "seconds": r1.solver.elapsed_ms / 1000,
-                           "unassigned": len(r1.unassigned)},
+                "set": name, "seed": seed, "n": len(req.cargo), "agvs": len(req.agvs),
+                "pyvrp-blind": _score(problem, req, blind, blind_t),
+                "pyvrp-reroute": _score(problem, req, rerouted, blind_t + reroute_t),
+                "pyvrp-equal": _score(problem, req, equal, equal_t),
+                "service-static": {**_score(problem, req, static, static_t), **static_info},
+                "service": {"cost": resp.totals.cost, "induced": resp.totals.induced_congestion,
+                            "lift_util": _reported_lift_util(problem, req, resp),
+                            "seconds": resp.solver.elapsed_ms / 1000, "stopped_by": resp.solver.stopped_by},
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
     _print_warehouse(rows, args)
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows}, indent=1))
+        Path(args.json).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
+                                               "args": vars(args) | {"func": None}, "rows": rows}, indent=1))
 
 
-def _places(req: PlanRequest, route) -> list[int]:
-    index = {c.id: k for k, c in enumerate(req.cargo, start=1)}
-    return [0, *(index[s] for s in route.stops), 0]
+def _reported_lift_util(problem, req: PlanRequest, resp) -> float:
+    """Lift utilisation of a response, from the paths it reports (re-routed legs included)."""
+    g = problem.graph
+    routes = [PlannedRoute(agv=r.agv, places=[0, *([0] * len(r.stops)), 0],
+                           arcs=[np.array([g.arc(g.index[a], g.index[b]) for a, b in zip(leg.path[:-1], leg.path[1:])],
+                                          dtype=np.int64) for leg in r.legs])
+              for r in resp.routes]
+    return lift_utilisation(problem, req, routes)
 
 
 def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
-    print(f"\nWarehouse fleets: PyVRP congestion-blind ({args.blind_seconds:g} s) vs the service "
-          f"({args.seconds:g} s), all scored with the congestion between routes\n")
-    print("| set | seed | PyVRP blind: cost (induced) | service, agv_traffic 0 | service | cost ratio | induced ratio | max util. blind -> service |")
-    print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        b, z, s = r["blind"], r["nahaco-kappa0"], r["nahaco"]
-        print(f"| {r['set']} | {r['seed']} | {b['cost']:.1f} ({b['induced']:.1f}) | {z['cost']:.1f} ({z['induced']:.1f}) "
-              f"| {s['cost']:.1f} ({s['induced']:.1f}) | {s['cost'] / b['cost']:.3f} | {s['induced'] / max(b['induced'], 1e-12):.3f} "
-              f"| {b['util']:.2f} -> {s['util']:.2f} |")
-    cost = np.mean([r["nahaco"]["cost"] / r["blind"]["cost"] for r in rows])
-    induced = np.mean([r["nahaco"]["induced"] / max(r["blind"]["induced"], 1e-12) for r in rows])
-    print(f"| **mean** | | | | | **{cost:.3f}** | **{induced:.3f}** | |")
+    print(f"\nWarehouse fleet families, {len(args.seeds)} seeds each, service {args.seconds:g} s"
+          f"{' (stop off)' if args.no_stop else ''}; PyVRP congestion-blind {args.blind_seconds:g} s, "
+          f"re-routed by best response; all scored with the congestion between routes\n")
+    print("| family | static: service / PyVRP, both %g s | total: service / PyVRP-blind %g s | "
+          "service / PyVRP + re-routing | induced: service / blind | max lift util. blind -> re-routed -> service "
+          "| service s (stopped by) |" % (args.seconds, args.blind_seconds))
+    print("|---|---|---|---|---|---|---|")
+    ratio = lambda rs, a, b, k="cost": np.mean([r[a][k] / max(r[b][k], 1e-12) for r in rs])  # noqa: E731
+    for name in dict.fromkeys(r["set"] for r in rows):
+        rs = [r for r in rows if r["set"] == name]
+        stops = ", ".join(f"{k} {v}" for k, v in _count(r["service"]["stopped_by"] for r in rs).items())
+        print(f"| {name} | {ratio(rs, 'service-static', 'pyvrp-equal', 'static'):.4f} "
+              f"| {ratio(rs, 'service', 'pyvrp-blind'):.4f} | {ratio(rs, 'service', 'pyvrp-reroute'):.4f} "
+              f"| {ratio(rs, 'service', 'pyvrp-blind', 'induced'):.3f} "
+              f"| {np.mean([r['pyvrp-blind']['lift_util'] for r in rs]):.2f} -> "
+              f"{np.mean([r['pyvrp-reroute']['lift_util'] for r in rs]):.2f} -> "
+              f"{np.mean([r['service']['lift_util'] for r in rs]):.2f} "
+              f"| {np.mean([r['service']['seconds'] for r in rs]):.2f} ({stops}) |")
+    print(f"| **all** | **{ratio(rows, 'service-static', 'pyvrp-equal', 'static'):.4f}** "
+          f"| **{ratio(rows, 'service', 'pyvrp-blind'):.4f}** | **{ratio(rows, 'service', 'pyvrp-reroute'):.4f}** "
+          f"| **{ratio(rows, 'service', 'pyvrp-blind', 'induced'):.3f}** | | |")
+
+
+def _count(items) -> dict:
+    out: dict = {}
+    for x in items:
+        out[x] = out.get(x, 0) + 1
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -302,11 +372,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--json")
     p.set_defaults(func=bench_cvrp)
     p = sub.add_parser("warehouse")
-    p.add_argument("--sets", nargs="*", default=list(WAREHOUSE_SETS))
-    p.add_argument("--instances", type=int, default=2)
+    p.add_argument("--sets", nargs="*", default=list(FAMILIES), choices=list(FAMILIES))
+    p.add_argument("--seeds", nargs="*", type=int, default=list(REPORT_SEEDS),
+                   help=f"instance seeds (report: {REPORT_SEEDS}; tune on {TUNING_SEEDS})")
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--blind-seconds", type=float, default=30.0)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--reroute-rounds", type=int, default=5, help="best-response sweeps over PyVRP's legs")
+    p.add_argument("--no-stop", action="store_true", help="the service with stop_when_converged false")
+    p.add_argument("--seed", type=int, default=1, help="solver seed")
     p.add_argument("--json")
     p.set_defaults(func=bench_warehouse)
     args = parser.parse_args(argv)

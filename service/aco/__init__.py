@@ -1,13 +1,22 @@
 """Batched ACO (Eq. 2-5) with compiled local search. Pure numerics: numpy and numba only."""
 
 from service.aco.colony import ColonyParams, Result, solve, solve_ils, symmetric_costs
-from service.aco.stop import Cancelled, MaxIterations, MaxRuntime, MultipleCriteria, NoImprovement, StoppingCriterion
+from service.aco.stop import (
+    Cancelled,
+    MaxIterations,
+    MaxRuntime,
+    MaxWork,
+    MultipleCriteria,
+    NoImprovement,
+    StoppingCriterion,
+)
 
 __all__ = [
     "Cancelled",
     "ColonyParams",
     "MaxIterations",
     "MaxRuntime",
+    "MaxWork",
     "MultipleCriteria",
     "NoImprovement",
     "Result",

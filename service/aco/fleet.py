@@ -29,7 +29,7 @@ from service.aco.routes import (
     plan_cost,
     recount,
 )
-from service.aco.stop import StoppingCriterion, progress
+from service.aco.stop import StoppingCriterion, count_work, progress
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class FleetParams:
     avg_removed: float = 10.0  # SISR c-bar: customers removed per step on average
     max_string: int = 10  # SISR L-max
     blink: float = 0.01  # SISR blink rate of recreate
-    t_start: float = 0.6  # annealing temperature at the start, x the mean leg cost
+    t_start: float = 1.5  # annealing temperature at the start, x the mean leg cost (0.6: 0.3 points worse on warehouse fleets)
     t_end: float = 0.01  # ... and at the end of the budget
     p_best: float = 0.05
     restart_after: int = 30
@@ -246,6 +246,7 @@ def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, sch
         step_time = (time.perf_counter() - t) / steps
         chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(step_time, 1e-7))))
         done += steps
+        count_work(stop, steps)
 
 
 def _deposit(tau: np.ndarray, data: FleetData, s: Sol, amount: float) -> None:

@@ -18,6 +18,14 @@ def remaining(stop: StoppingCriterion) -> float:
     return left() if left is not None else float("inf")
 
 
+def count_work(stop: StoppingCriterion, steps: int) -> None:
+    """Tell ``stop`` that the search did ``steps`` more units of work (criteria that
+    count work, :class:`MaxWork`, hear of it; the others ignore it)."""
+    add = getattr(stop, "add_work", None)
+    if add is not None:
+        add(steps)
+
+
 def progress(stop: StoppingCriterion) -> float:
     """How far the search is towards ``stop``, in [0, 1] (0 where it cannot tell).
 
@@ -106,6 +114,37 @@ class NoImprovement:
         return self.converged
 
 
+class MaxWork:
+    """Stop once the search has done ``steps`` units of work (the fleet colony counts its
+    ruin-and-recreate steps), told through :func:`count_work`.
+
+    Its progress is the share done, so an annealing schedule that reads the criteria's
+    progress (the largest of them) cools over whichever runs out first, the clock or the
+    work: a search whose work horizon is shorter than its time limit finishes a whole
+    cooling and stops, converged, and one whose limit is shorter cools over the limit as
+    before. Counting work, not time, makes the stop the same on any machine.
+    """
+
+    def __init__(self, steps: int):
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        self.steps = steps
+        self.done = 0
+
+    def add_work(self, steps: int) -> None:
+        self.done += steps
+
+    @property
+    def converged(self) -> bool:
+        return self.done >= self.steps
+
+    def __call__(self, best_cost: float) -> bool:
+        return self.converged
+
+    def progress(self) -> float:
+        return self.done / self.steps
+
+
 class Cancelled:
     """Stop as soon as ``event`` is set (a cancelled job); its progress is then 1, so the
     colonies also stop between the steps of an iteration."""
@@ -134,6 +173,10 @@ class MultipleCriteria:
 
     def progress(self) -> float:
         return max(progress(c) for c in self.criteria)
+
+    def add_work(self, steps: int) -> None:
+        for c in self.criteria:
+            count_work(c, steps)
 
     def remaining(self) -> float:
         return min(remaining(c) for c in self.criteria)

@@ -22,6 +22,7 @@ from service.aco import (
     ColonyParams,
     MaxIterations,
     MaxRuntime,
+    MaxWork,
     MultipleCriteria,
     NoImprovement,
     Result,
@@ -139,10 +140,10 @@ class Planner:
             criteria: list = [MaxRuntime(budget * share - reserve, start=start)]
             if opts.iterations is not None:
                 criteria.append(MaxIterations(opts.iterations))
-            if converging:
-                s = self.settings
-                k, f = ((s.fleet_converge_iterations, s.fleet_converge_share) if fleet_plan
-                        else converge_rule(s, problem.cost))
+            if converging and fleet_plan:
+                criteria.append(MaxWork(fleet_horizon(self.settings, len(request.cargo))))
+            elif converging:
+                k, f = converge_rule(self.settings, problem.cost)
                 criteria.append(NoImprovement(k, f, start=start))
             if cancel is not None:
                 criteria.append(Cancelled(cancel))
@@ -282,6 +283,16 @@ def converge_rule(settings: Settings, cost: np.ndarray) -> tuple[int, float]:
     return converge_patience(k, cost.shape[0], s.converge_stops_per_iteration), share
 
 
+def fleet_horizon(settings: Settings, n_cargo: int) -> int:
+    """Ruin-and-recreate steps a converging fleet search of ``n_cargo`` cargo cools over.
+
+    Quadratic in the cargo, as a step's recreate scans every route: 20 cargo take 10,000
+    steps (a 140 ms request), 100 cargo on 8 AGVs 30,000 (0.75 s), and from about 200
+    cargo the horizon outlasts a 5 s limit, which then paces the search alone."""
+    s = settings
+    return max(s.fleet_converge_min_steps, math.ceil(s.fleet_converge_steps_per_pair * n_cargo * n_cargo))
+
+
 def time_limit_ms(settings: Settings, request: PlanRequest) -> int | None:
     """The request's time limit: its own, else the default unless it caps iterations."""
     opts = request.solver
@@ -349,7 +360,7 @@ def _stopped_by(result: Result | None, iterations: int | None, criteria: Multipl
     done = result.iterations if result is not None else done
     if iterations is not None and done >= iterations:
         return "iterations"
-    if any(isinstance(c, NoImprovement) and c.converged for c in criteria.criteria):
+    if any(isinstance(c, (NoImprovement, MaxWork)) and c.converged for c in criteria.criteria):
         return "converged"
     return "time_limit"
 

@@ -29,3 +29,17 @@ def test_multiple_criteria_report_the_largest_progress():
     stop = MultipleCriteria([MaxIterations(4), MaxRuntime(1000.0), NoImprovement(2, 0.1)])
     stop(1.0)
     assert 0.25 <= progress(stop) < 0.26
+
+
+def test_max_work_counts_what_it_is_told_through_every_wrapper():
+    """MaxWork hears of work through MultipleCriteria; its progress paces a schedule."""
+    from service.aco import MaxWork
+    from service.aco.stop import count_work
+
+    work = MaxWork(100)
+    stop = MultipleCriteria([MaxRuntime(1000.0), work])
+    count_work(stop, 40)
+    assert not stop(1.0) and 0.4 <= progress(stop) < 0.41
+    count_work(MaxRuntime(1.0), 10)  # criteria that count no work ignore it
+    count_work(stop, 60)
+    assert stop(1.0) and work.converged and progress(stop) == 1.0
