@@ -8,8 +8,9 @@
 ``cvrp``: each X instance (rounded euclidean distances, as the best-known solutions are
 costed) goes through the service's planner as a matrix-metric fleet request with
 ``time_limit_ms`` = the budget, then PyVRP, OR-Tools (guided local search) and VROOM
-(exploration level 5, timeout = the budget) get the same budget, one after the other.
-Gap = cost / best-known - 1.
+(exploration level 5, timeout = the budget) get the same budget, one after the other;
+``nahaco-nostop`` is the service's request with ``stop_when_converged`` false. Gap =
+cost / best-known - 1.
 
 ``warehouse``: the fleet families of :mod:`bench.families` (sparse to dense aisles,
 weight and size both binding, hot aisles over capacity, lifts of capacity 2, one-way
@@ -18,12 +19,13 @@ aisles, 8-30 AGVs), each at its report seeds. Per instance:
 - PyVRP's congestion-blind plan on the static leg costs (``--blind-seconds``), scored by
   the service's cost model with the congestion its routes cause each other;
 - the same plan with every leg re-routed by best response to the other routes' flows
-  (``service.planning.fleet.reroute``, up to ``--reroute-rounds`` sweeps, PyVRP's
+  (``service.planning.fleet.rerouted``, up to ``--reroute-rounds`` sweeps, PyVRP's
   sequences kept): the peer that congestion-aware planning must beat, or it is only
   path choice;
 - static costs at equal time: PyVRP and the service with ``agv_traffic`` 0, both given
   ``--seconds``, compared on the leg costs alone;
-- the service as it plans (a default request with ``time_limit_ms`` = ``--seconds``).
+- the service as it plans (a default request with ``time_limit_ms`` = ``--seconds``), and
+  the same request with ``stop_when_converged`` false.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.fleet import reroute
+from service.planning.fleet import rerouted
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute, leg_arcs, report
 
@@ -90,20 +92,22 @@ def cvrp_names(lo: int, hi: int) -> list[str]:
     return sorted((s for s in names if lo <= size(s) <= hi), key=size)
 
 
-def cvrp_request(inst: Cvrp, seconds: float, seed: int) -> dict:
-    """The instance as the service reads it: the distance matrix, weights, a fleet."""
+def cvrp_request(inst: Cvrp, seconds: float, seed: int, stop: bool = True) -> dict:
+    """The instance as the service reads it: the distance matrix, weights, a fleet; a
+    default request but for its time limit and seed (``stop`` False: searched to the limit)."""
     return {
         "metric": "matrix",
         "matrix": {"distance": inst.distance.tolist()},
         "cargo": [{"id": i, "weight": int(inst.demand[i])} for i in range(1, len(inst.demand))],
         "agvs": [{"id": k, "capacity": {"weight": inst.capacity}} for k in range(inst.fleet)],
         "cost_model": {"alpha": 0.0, "beta": 0.0, "gamma": 1.0, "delta": 0.0},
-        "solver": {"time_limit_ms": int(seconds * 1000), "seed": seed},
+        "solver": {"time_limit_ms": int(seconds * 1000), "seed": seed,
+                   **({} if stop else {"stop_when_converged": False})},
     }
 
 
-def run_nahaco(inst: Cvrp, seconds: float, seed: int, planner: Planner) -> tuple[float, float]:
-    req = PlanRequest.model_validate(cvrp_request(inst, seconds, seed))
+def run_nahaco(inst: Cvrp, seconds: float, seed: int, planner: Planner, stop: bool = True) -> tuple[float, float]:
+    req = PlanRequest.model_validate(cvrp_request(inst, seconds, seed, stop))
     t = time.perf_counter()
     resp = planner.plan(req)
     elapsed = time.perf_counter() - t
@@ -162,7 +166,8 @@ def run_vroom(inst: Cvrp, seconds: float, seed: int) -> tuple[float, float]:
     return cost, time.perf_counter() - t
 
 
-CVRP_SOLVERS = {"nahaco": None, "pyvrp": run_pyvrp, "ortools-gls": run_ortools, "vroom": run_vroom}
+CVRP_SOLVERS = {"nahaco": None, "nahaco-nostop": None, "pyvrp": run_pyvrp, "ortools-gls": run_ortools,
+                "vroom": run_vroom}
 
 
 def bench_cvrp(args: argparse.Namespace) -> None:
@@ -176,7 +181,7 @@ def bench_cvrp(args: argparse.Namespace) -> None:
         row = {"instance": name, "n": len(inst.demand) - 1, "bks": inst.bks}
         for solver in args.solvers:
             fn = CVRP_SOLVERS[solver]
-            cost, elapsed = (run_nahaco(inst, args.seconds, args.seed, planner) if fn is None
+            cost, elapsed = (run_nahaco(inst, args.seconds, args.seed, planner, solver == "nahaco") if fn is None
                              else fn(inst, args.seconds, args.seed))
             row[solver] = {"cost": cost, "gap": cost / inst.bks - 1, "seconds": elapsed}
         rows.append(row)
@@ -290,7 +295,7 @@ def bench_warehouse(args: argparse.Namespace) -> None:
             blind = blind_pyvrp(body, args.blind_seconds, args.seed)
             blind_t = time.perf_counter() - t
             t = time.perf_counter()
-            rerouted = reroute(problem, req, blind, limits, rounds=args.reroute_rounds)
+            _, best_response, _ = rerouted(problem, req, blind, limits, rounds=args.reroute_rounds)
             reroute_t = time.perf_counter() - t
             t = time.perf_counter()
             equal = blind_pyvrp(body, args.seconds, args.seed)
@@ -300,15 +305,18 @@ def bench_warehouse(args: argparse.Namespace) -> None:
             resp = planner.plan(req)
             if resp.unassigned:
                 raise RuntimeError(f"{name}/{seed}: {len(resp.unassigned)} cargo unassigned")
+            nostop = planner.plan(PlanRequest.model_validate(
+                dict(body, solver={**body["solver"], "stop_when_converged": False})))
             row = {
                 "set": name, "seed": seed, "n": len(req.cargo), "agvs": len(req.agvs),
                 "pyvrp-blind": _score(problem, req, blind, blind_t),
-                "pyvrp-reroute": _score(problem, req, rerouted, blind_t + reroute_t),
+                "pyvrp-reroute": _score(problem, req, best_response, blind_t + reroute_t),
                 "pyvrp-equal": _score(problem, req, equal, equal_t),
                 "service-static": {**_score(problem, req, static, static_t), **static_info},
                 "service": {"cost": resp.totals.cost, "induced": resp.totals.induced_congestion,
                             "lift_util": _reported_lift_util(problem, req, resp),
                             "seconds": resp.solver.elapsed_ms / 1000, "stopped_by": resp.solver.stopped_by},
+                "service-nostop": {"cost": nostop.totals.cost, "seconds": nostop.solver.elapsed_ms / 1000},
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -334,8 +342,8 @@ def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
           f"re-routed by best response; all scored with the congestion between routes\n")
     print("| family | static: service / PyVRP, both %g s | total: service / PyVRP-blind %g s | "
           "service / PyVRP + re-routing | induced: service / blind | max lift util. blind -> re-routed -> service "
-          "| service s (stopped by) |" % (args.seconds, args.blind_seconds))
-    print("|---|---|---|---|---|---|---|")
+          "| service s (stopped by) | stop on / off |" % (args.seconds, args.blind_seconds))
+    print("|---|---|---|---|---|---|---|---|")
     ratio = lambda rs, a, b, k="cost": np.mean([r[a][k] / max(r[b][k], 1e-12) for r in rs])  # noqa: E731
     for name in dict.fromkeys(r["set"] for r in rows):
         rs = [r for r in rows if r["set"] == name]
@@ -346,10 +354,12 @@ def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
               f"| {np.mean([r['pyvrp-blind']['lift_util'] for r in rs]):.2f} -> "
               f"{np.mean([r['pyvrp-reroute']['lift_util'] for r in rs]):.2f} -> "
               f"{np.mean([r['service']['lift_util'] for r in rs]):.2f} "
-              f"| {np.mean([r['service']['seconds'] for r in rs]):.2f} ({stops}) |")
+              f"| {np.mean([r['service']['seconds'] for r in rs]):.2f} ({stops}) "
+              f"| {ratio(rs, 'service', 'service-nostop'):.4f} |")
     print(f"| **all** | **{ratio(rows, 'service-static', 'pyvrp-equal', 'static'):.4f}** "
           f"| **{ratio(rows, 'service', 'pyvrp-blind'):.4f}** | **{ratio(rows, 'service', 'pyvrp-reroute'):.4f}** "
-          f"| **{ratio(rows, 'service', 'pyvrp-blind', 'induced'):.3f}** | | |")
+          f"| **{ratio(rows, 'service', 'pyvrp-blind', 'induced'):.3f}** | | "
+          f"| **{ratio(rows, 'service', 'service-nostop'):.4f}** |")
 
 
 def _count(items) -> dict:

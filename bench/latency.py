@@ -7,6 +7,9 @@
    wall time per request and the plan's gap vs LKH-3 on the same cost matrix.
 2. Small limits: 25 ms for 100 cargo, 150 ms for 500 cargo, 100 ms for TSP1000 (and
    300 ms for TSP2000): wall time against 1.1 x the limit + 20 ms.
+3. Default fleet requests (no solver options): 20 cargo on 3 AGVs (target p50 <= 250 ms)
+   and 100 cargo on 8 AGVs (p50 <= 1 s), with the plan's cost against the same request
+   searched to its 2 s default limit (``stop_when_converged`` false).
 
 Wall time is measured at the client, from sending the request to reading the answer;
 LKH-3 (elkai) runs in this process between requests, never during one.
@@ -24,7 +27,7 @@ import httpx
 from bench.references import lkh3
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
-from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.instances import fleet_request, tsp_coords, tsp_request, warehouse_request
 from tests.servers import ServerProcess
 
 DEFAULTS = {  # name -> request body for a seed
@@ -37,6 +40,12 @@ LIMITS = {  # name -> (body for a seed, time limit ms)
     "tsp1000 @ 100 ms": (lambda s: tsp_request(tsp_coords(1000, s)), 100),
     # Beyond the targets: 2,000 stops are where huge-page stalls showed (RESULTS).
     "tsp2000 @ 300 ms": (lambda s: tsp_request(tsp_coords(2000, s)), 300),
+}
+
+
+FLEETS = {  # name -> (body for a seed, p50 target ms)
+    "fleet 20 cargo / 3 AGVs default": (lambda s: fleet_request(20, 3, s), 250),
+    "fleet 100 cargo / 8 AGVs default": (lambda s: fleet_request(100, 8, s), 1000),
 }
 
 
@@ -84,6 +93,25 @@ def run(base: str, runs: int, seed: int) -> bool:
             ok &= max(walls) <= target
             print(f"| {name} | {runs} | {target:.0f} | {statistics.median(walls):.0f} | {max(walls):.0f} | "
                   f"{max(elapsed):.0f} | {warned} of {runs} |")
+        print("\nDefault fleet requests (converging), through HTTP; cost against the same request run "
+              "to its limit\n")
+        print("| set | runs | target p50 ms | wall p50 ms | wall max ms | stopped by | cost vs stop off mean | max |")
+        print("|---|---|---|---|---|---|---|---|")
+        for name, (make, target) in FLEETS.items():
+            walls, ratios, stops = [], [], []
+            for k in range(runs):
+                body = make(seed + k)
+                body["solver"] = {"seed": 1}
+                wall, resp = _post(http, base, body)
+                body["solver"]["stop_when_converged"] = False
+                _, full = _post(http, base, body)
+                walls.append(1000 * wall)
+                ratios.append(100 * (resp["totals"]["cost"] / full["totals"]["cost"] - 1))
+                stops.append(resp["solver"]["stopped_by"])
+            p50 = statistics.median(walls)
+            ok &= p50 <= target
+            print(f"| {name} | {runs} | {target} | {p50:.0f} | {max(walls):.0f} | {', '.join(sorted(set(stops)))} | "
+                  f"{statistics.mean(ratios):+.3f}% | {max(ratios):+.3f}% |")
     return ok
 
 

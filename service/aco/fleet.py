@@ -28,6 +28,7 @@ from service.aco.routes import (
     new_sol,
     plan_cost,
     recount,
+    set_routes,
 )
 from service.aco.stop import StoppingCriterion, count_work, progress
 
@@ -52,9 +53,6 @@ class FleetParams:
     t_end: float = 0.01  # ... and at the end of the budget
     p_best: float = 0.05
     restart_after: int = 30
-    # With flows on, the first share of the budget optimises the static leg costs alone
-    # (4x more steps per second), then the search goes on with the flows.
-    static_share: float = 0.3
 
     def __post_init__(self) -> None:
         if self.n_ants < 1:
@@ -75,8 +73,7 @@ class FleetResult:
 
     routes: list[list[int]]
     unserved: list[int]
-    cost: float  # static leg costs plus induced congestion
-    induced: float
+    cost: float  # the sum of the leg costs
     iterations: int
     runtime: float
     history: list[float] = field(default_factory=list)
@@ -106,6 +103,7 @@ def solve_fleet(
     seed: int = 0,
     schedule: Callable[[], float] | None = None,
     observer: Callable[[int, float, Callable[[], tuple[list[list[int]], list[int]]]], None] | None = None,
+    initial: list[list[int]] | None = None,
 ) -> FleetResult:
     """Plan the customers of ``data`` over its vehicles.
 
@@ -122,12 +120,16 @@ def solve_fleet(
     seed
         Seeds every random draw: the same seed and work budget give the same plan.
     schedule
-        Progress in [0, 1] that sets the annealing temperature and the switch from static
-        costs to flows; default ``stop``'s own progress. Give an iteration count's progress
+        Progress in [0, 1] that sets the annealing temperature; default ``stop``'s own
+        progress. Give an iteration count's progress
         to make a seeded plan independent of the machine's speed.
     observer
         Called after every iteration with (iteration, best cost, a function returning the
         best plan's routes and unserved customers): the plan is read only when asked for.
+    initial
+        A plan to start from (customer places per vehicle, every vehicle listed): the
+        search's current and best plan before the first ants, as a warm start. It must
+        keep every vehicle's capacity and distance limit.
     """
     schedule = schedule or (lambda: progress(stop))
     start = time.perf_counter()
@@ -147,26 +149,25 @@ def solve_fleet(
     np.fill_diagonal(adj_score, -1.0)  # each customer first in its own list
     adj = custs[np.argsort(adj_score[:, custs], axis=1, kind="stable")].astype(np.int32)
 
-    full = data
-    if data.flow_on and params.static_share > 0:
-        data = full._replace(flow_on=False)
-    ants = [new_sol(full) for _ in range(params.n_ants)]
-    cur, save = new_sol(full), new_sol(full)
-    best = new_sol(full)
-    scratch = new_scratch(full)
+    ants = [new_sol(data) for _ in range(params.n_ants)]
+    cur, save = new_sol(data), new_sol(data)
+    best = new_sol(data)
+    scratch = new_scratch(data)
 
     tau = np.ones((m, m))
     tau_max = tau_min = 1.0
     exponent = params.p_best ** (1.0 / max(2, len(custs)))
     history: list[float] = []
     have_best = False
+    if initial is not None:
+        if len(initial) != data.v_cap.shape[0]:
+            raise ValueError(f"initial must list {data.v_cap.shape[0]} routes, got {len(initial)}")
+        set_routes(data, best, initial)
+        copy_sol(best, cur)
+        have_best = True
     stale = iteration = 0
     while True:
         iteration += 1
-        if data is not full and schedule() >= params.static_share:
-            data = full  # from now on the flows count: price the plans kept so far with them
-            for sol in (best, cur):
-                recount(data, sol)
         # Eq. 2: ants build plans on tau * eta^beta; the best descend.
         for ant in ants:
             clear(data, ant)
@@ -179,9 +180,9 @@ def solve_fleet(
             ants.sort(key=_ordered)
         it_best = ants[0]
         if not have_best or _ordered(it_best) < _ordered(cur):
-            copy_sol(it_best, cur, True)
+            copy_sol(it_best, cur)
         if not have_best or _ordered(it_best) < _ordered(best):
-            copy_sol(it_best, best, True)
+            copy_sol(it_best, best)
             have_best = True
         before = _ordered(best)
         if params.local_search and params.chain > 0:
@@ -191,7 +192,7 @@ def solve_fleet(
         history.append(float(plan_cost(best)))
         if observer is not None:
             observer(iteration, float(plan_cost(best)), lambda: (
-                get_routes(full, best), [int(x) for x in custs if best.route[x] < 0]))
+                get_routes(data, best), [int(x) for x in custs if best.route[x] < 0]))
         if stop(float(plan_cost(best))):
             break
 
@@ -208,12 +209,10 @@ def solve_fleet(
         _deposit(tau, data, dep, params.q / max(float(plan_cost(dep)), 1e-12))
         np.clip(tau, tau_min, tau_max, out=tau)
 
-    if data is not full:
-        recount(full, best)
-    routes = get_routes(full, best)
+    routes = get_routes(data, best)
     unserved = [int(x) for x in custs if best.route[x] < 0]
     return FleetResult(
-        routes=routes, unserved=unserved, cost=float(plan_cost(best)), induced=float(best.obj[1]),
+        routes=routes, unserved=unserved, cost=float(plan_cost(best)),
         iterations=iteration, runtime=time.perf_counter() - start, history=history,
     )
 
@@ -240,7 +239,7 @@ def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, sch
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
             data, cur, best, save, scratch, adj, custs, steps, temp, temp, params.avg_removed,
-            params.max_string, params.blink, seed, done,
+            params.max_string, params.blink, seed,
         )
         seed = -1  # later chunks continue the stream
         step_time = (time.perf_counter() - t) / steps

@@ -5,10 +5,7 @@ relocate a chain of 2-3 customers (forwards or reversed), swap, 2-opt* (exchange
 tails, no reversal, so one-way costs stay exact), intra-route 2-opt (reversal priced
 by the backward prefix sums), and moving u into an empty route. Every move checks
 each vehicle's capacity (weight, size, items) and distance limit, and is priced by its
-exact change of the plan cost: the static leg costs from prefix sums, and, when flows
-are on, the change of the induced congestion I by applying and reverting its leg
-changes (:mod:`service.aco.routes`). The cached arc prices only serve a lower bound
-that skips moves which cannot improve; they never price a move.
+exact change of the plan cost from prefix sums (:mod:`service.aco.routes`).
 
 Ruin and recreate follows SISR (Christiaens & Vanden Berghe 2020): remove strings of
 adjacent customers from a few routes near a random seed customer, reinsert every
@@ -23,33 +20,23 @@ import numpy as np
 
 from service.aco.routes import (
     EPS,
-    inline,
-    kernel,
-    apply_legs,
     better,
     c,
     copy_sol,
     dd,
     fits,
-    flow_delta,
+    inline,
+    kernel,
     plan_cost,
-    price,
-    push,
-    push_chain,
     refresh,
-    refresh_prices,
-    refresh_sums,
-    revert_legs,
 )
 
 # ------------------------------------------------------------------ moves
 
 
 @kernel
-def _commit(d, s, legs, n, r1, r2):  # pragma: no cover
-    """After relinking: flows (their exact change of I) first, then the prefix sums."""
-    if d.flow_on:
-        s.obj[1] += apply_legs(d, s, legs, n)
+def _commit(d, s, r1, r2):  # pragma: no cover
+    """After relinking: the prefix sums of the routes it changed."""
     refresh(d, s, r1)
     if r2 != r1:
         refresh(d, s, r2)
@@ -61,7 +48,7 @@ def _dist_ok(d, s, r, extra):  # pragma: no cover
 
 
 @inline
-def relocate(d, s, u, v, legs):  # pragma: no cover
+def relocate(d, s, u, v):  # pragma: no cover
     """Move customer u to just after node v (a customer or a start sentinel)."""
     m = d.cost.shape[0]
     ru = s.route[u]
@@ -83,17 +70,6 @@ def relocate(d, s, u, v, legs):  # pragma: no cover
     elif not _dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)
                       + dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
         return False
-    n = 0
-    if d.flow_on:
-        if delta - s.cp[pu] - s.cp[u] - s.cp[v] > -EPS:
-            return False
-        n = push(legs, n, ru, pu, u, -1)
-        n = push(legs, n, ru, u, x, -1)
-        n = push(legs, n, ru, pu, x, 1)
-        n = push(legs, n, rv, v, y, -1)
-        n = push(legs, n, rv, v, u, 1)
-        n = push(legs, n, rv, u, y, 1)
-        delta += flow_delta(d, s, legs, n)
     if delta > -EPS:
         return False
     s.succ[pu] = x
@@ -103,12 +79,12 @@ def relocate(d, s, u, v, legs):  # pragma: no cover
     s.succ[u] = y
     s.pred[y] = u
     s.route[u] = rv
-    _commit(d, s, legs, n, ru, rv)
+    _commit(d, s, ru, rv)
     return True
 
 
 @inline
-def swap(d, s, u, v, legs):  # pragma: no cover
+def swap(d, s, u, v):  # pragma: no cover
     """Exchange the places of customers u and v (not adjacent)."""
     if u == v or s.succ[u] == v or s.succ[v] == u:
         return False
@@ -134,19 +110,6 @@ def swap(d, s, u, v, legs):  # pragma: no cover
             return False
     elif not _dist_ok(d, s, ru, du + dv):
         return False
-    n = 0
-    if d.flow_on:
-        if delta - s.cp[pu] - s.cp[u] - s.cp[pv] - s.cp[v] > -EPS:
-            return False
-        n = push(legs, n, ru, pu, u, -1)
-        n = push(legs, n, ru, u, x, -1)
-        n = push(legs, n, ru, pu, v, 1)
-        n = push(legs, n, ru, v, x, 1)
-        n = push(legs, n, rv, pv, v, -1)
-        n = push(legs, n, rv, v, y, -1)
-        n = push(legs, n, rv, pv, u, 1)
-        n = push(legs, n, rv, u, y, 1)
-        delta += flow_delta(d, s, legs, n)
     if delta > -EPS:
         return False
     s.succ[pu] = v
@@ -159,12 +122,12 @@ def swap(d, s, u, v, legs):  # pragma: no cover
     s.pred[y] = u
     s.route[u] = rv
     s.route[v] = ru
-    _commit(d, s, legs, n, ru, rv)
+    _commit(d, s, ru, rv)
     return True
 
 
 @inline
-def two_opt_star(d, s, a, b, legs):  # pragma: no cover
+def two_opt_star(d, s, a, b):  # pragma: no cover
     """Exchange the tails after nodes a and b of two routes (arcs keep their direction).
 
     New routes: start_a .. a, succ b .. last_b, end_a and start_b .. b, succ a .. last_a,
@@ -206,25 +169,6 @@ def two_opt_star(d, s, a, b, legs):  # pragma: no cover
         if s.cl[b, q] + s.load[ra, q] - s.cl[a, q] > d.v_cap[rb, q] + EPS:
             return False
     delta = new_a + new_b - s.rcost[ra] - s.rcost[rb]
-    n = 0
-    if d.flow_on:
-        if delta - (s.ccp[ea] - s.ccp[a]) - (s.ccp[eb] - s.ccp[b]) > -EPS:
-            return False
-        n = push_chain(s, legs, n, ra, a, ea, -1, False)
-        n = push_chain(s, legs, n, rb, b, eb, -1, False)
-        if empty_b:
-            n = push(legs, n, ra, a, ea, 1)
-        else:
-            n = push(legs, n, ra, a, xb, 1)
-            n = push_chain(s, legs, n, ra, xb, lb, 1, False)
-            n = push(legs, n, ra, lb, ea, 1)
-        if empty_a:
-            n = push(legs, n, rb, b, eb, 1)
-        else:
-            n = push(legs, n, rb, b, xa, 1)
-            n = push_chain(s, legs, n, rb, xa, la, 1, False)
-            n = push(legs, n, rb, la, eb, 1)
-        delta += flow_delta(d, s, legs, n)
     if delta > -EPS:
         return False
     if empty_b:
@@ -243,7 +187,7 @@ def two_opt_star(d, s, a, b, legs):  # pragma: no cover
         s.pred[xa] = b
         s.succ[la] = eb
         s.pred[eb] = la
-    _commit(d, s, legs, n, ra, rb)
+    _commit(d, s, ra, rb)
     return True
 
 
@@ -267,7 +211,7 @@ def _reverse_run(s, first, last):  # pragma: no cover
 
 
 @inline
-def two_opt(d, s, u, v, legs):  # pragma: no cover
+def two_opt(d, s, u, v):  # pragma: no cover
     """Within one route (u before v): reverse succ u .. v, creating the arc u -> v."""
     r = s.route[u]
     x = s.succ[u]
@@ -280,24 +224,15 @@ def two_opt(d, s, u, v, legs):  # pragma: no cover
              + s.cdr[v] - s.cdr[x] - s.cd[v] + s.cd[x])
     if not _dist_ok(d, s, r, extra):
         return False
-    n = 0
-    if d.flow_on:
-        if delta - (s.ccp[y] - s.ccp[u]) > -EPS:
-            return False
-        n = push_chain(s, legs, n, r, u, y, -1, False)
-        n = push(legs, n, r, u, v, 1)
-        n = push_chain(s, legs, n, r, x, v, 1, True)
-        n = push(legs, n, r, x, y, 1)
-        delta += flow_delta(d, s, legs, n)
     if delta > -EPS:
         return False
     _reverse_run(s, x, v)
-    _commit(d, s, legs, n, r, r)
+    _commit(d, s, r, r)
     return True
 
 
 @inline
-def or_opt(d, s, u, length, v, rev, legs):  # pragma: no cover
+def or_opt(d, s, u, length, v, rev):  # pragma: no cover
     """Move the chain of ``length`` customers from u to just after node v
     (reversed with ``rev``)."""
     m = d.cost.shape[0]
@@ -351,22 +286,6 @@ def or_opt(d, s, u, length, v, rev, legs):  # pragma: no cover
             return False
     elif not _dist_ok(d, s, ru, ext_u + ext_v):
         return False
-    n = 0
-    if d.flow_on:
-        if delta - (s.ccp[nz] - s.ccp[pu]) - s.cp[v] > -EPS:
-            return False
-        n = push_chain(s, legs, n, ru, pu, nz, -1, False)
-        if v == pu:
-            n = push(legs, n, ru, pu, z, 1)
-            n = push_chain(s, legs, n, ru, u, z, 1, True)
-            n = push(legs, n, ru, u, nz, 1)
-        else:
-            n = push(legs, n, ru, pu, nz, 1)
-            n = push(legs, n, rv, v, y, -1)
-            n = push(legs, n, rv, v, first, 1)
-            n = push_chain(s, legs, n, rv, u, z, 1, rev)
-            n = push(legs, n, rv, last, y, 1)
-        delta += flow_delta(d, s, legs, n)
     if delta > -EPS:
         return False
     # Unlink the chain, then link it after v.
@@ -393,37 +312,37 @@ def or_opt(d, s, u, length, v, rev, legs):  # pragma: no cover
         if x == last:
             break
         x = s.succ[x]
-    _commit(d, s, legs, n, ru, rv)
+    _commit(d, s, ru, rv)
     return True
 
 
 @kernel
-def _try_pair(d, s, u, v, legs):  # pragma: no cover
+def _try_pair(d, s, u, v):  # pragma: no cover
     """The moves between customer u and its neighbour v; True once one improved."""
     m = d.cost.shape[0]
-    if relocate(d, s, u, v, legs):
+    if relocate(d, s, u, v):
         return True
     pv = s.pred[v]
-    if pv != u and relocate(d, s, u, pv, legs):
+    if pv != u and relocate(d, s, u, pv):
         return True
-    if swap(d, s, u, v, legs):
+    if swap(d, s, u, v):
         return True
     for length in range(2, 4):
-        if or_opt(d, s, u, length, v, False, legs) or or_opt(d, s, u, length, v, True, legs):
+        if or_opt(d, s, u, length, v, False) or or_opt(d, s, u, length, v, True):
             return True
     ru = s.route[u]
     rv = s.route[v]
     if ru != rv:
-        if two_opt_star(d, s, u, pv, legs) or two_opt_star(d, s, v, s.pred[u], legs):
+        if two_opt_star(d, s, u, pv) or two_opt_star(d, s, v, s.pred[u]):
             return True
-        if two_opt_star(d, s, u, v, legs):
+        if two_opt_star(d, s, u, v):
             return True
     elif s.pos[u] < s.pos[v]:
-        if two_opt(d, s, u, v, legs):
+        if two_opt(d, s, u, v):
             return True
-    elif two_opt(d, s, v, u, legs):
+    elif two_opt(d, s, v, u):
         return True
-    if s.pred[u] >= m and relocate(d, s, v, s.pred[u], legs):
+    if s.pred[u] >= m and relocate(d, s, v, s.pred[u]):
         return True  # v to the front of u's route
     return False
 
@@ -449,7 +368,6 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
     ``nbr`` (M, k) lists each customer's nearest customers, ``order`` the customers in
     the order to scan them; ``x`` is the scratch space. Returns the moves applied.
     """
-    legs = x.legs
     moves = 0
     for _ in range(max_rounds):
         before = moves
@@ -462,14 +380,13 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
                     break
                 if s.route[v] < 0 or s.route[u] < 0:
                     continue
-                if _try_pair(d, s, u, v, legs):
+                if _try_pair(d, s, u, v):
                     moves += 1
             if s.route[u] >= 0:
                 for q in range(_empty_routes(d, s, x)):
-                    if relocate(d, s, u, x.empties[q], legs):
+                    if relocate(d, s, u, x.empties[q]):
                         moves += 1
                         break
-        refresh_prices(d, s)
         if moves == before:
             break
     return moves
@@ -479,25 +396,16 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
 
 
 @kernel
-def _remove(d, s, x, legs, n):  # pragma: no cover
-    """Unserve customer x; its flow changes are applied and journalled in legs."""
-    r = s.route[x]
+def _remove(d, s, x):  # pragma: no cover
+    """Unserve customer x (its route's sums are refreshed by the caller)."""
     p = s.pred[x]
     y = s.succ[x]
-    if d.flow_on:
-        k = n
-        n = push(legs, n, r, p, x, -1)
-        n = push(legs, n, r, x, y, -1)
-        n = push(legs, n, r, p, y, 1)
-        s.obj[1] += apply_legs(d, s, legs[k:], n - k)
     s.succ[p] = y
     s.pred[y] = p
-    s.cp[p] = -1.0  # a new arc: priced at the next refresh
     s.route[x] = -1
     s.succ[x] = -1
     s.pred[x] = -1
     s.obj[0] += d.priority[d.loc[x]]
-    return n
 
 
 @kernel
@@ -529,14 +437,11 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
                 a = b
                 continue
             delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
-            if delta - s.cp[a] < best_delta and (
+            if delta < best_delta and (
                 not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
             ):
-                if d.flow_on:  # the removed arc at its cached price: a choice, not a figure
-                    delta += price(d, s, r, a, x) + price(d, s, r, x, b) - s.cp[a]
-                if delta < best_delta:
-                    best_delta = delta
-                    best = a
+                best_delta = delta
+                best = a
             a = b
     for q in range(n_empty):
         a = empties[q]
@@ -546,11 +451,8 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
         b = a + 1
         delta = c(d, a, x) + c(d, x, b)
         if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)):
-            if d.flow_on:
-                delta += price(d, s, r, a, x) + price(d, s, r, x, b)
-            if delta < best_delta:
-                best_delta = delta
-                best = a
+            best_delta = delta
+            best = a
     return best, best_delta
 
 
@@ -563,26 +465,17 @@ def _blink_gap(log_keep):  # pragma: no cover
 
 
 @kernel
-def _insert(d, s, x, a, legs, n):  # pragma: no cover
-    """Serve customer x just after node a; flow changes applied and journalled."""
+def _insert(d, s, x, a):  # pragma: no cover
+    """Serve customer x just after node a."""
     r = s.route[a]
     b = s.succ[a]
-    if d.flow_on:
-        k = n
-        n = push(legs, n, r, a, b, -1)
-        n = push(legs, n, r, a, x, 1)
-        n = push(legs, n, r, x, b, 1)
-        s.obj[1] += apply_legs(d, s, legs[k:], n - k)
     s.succ[a] = x
     s.pred[x] = a
     s.succ[x] = b
     s.pred[b] = x
     s.route[x] = r
-    s.cp[a] = -1.0  # new arcs: priced by the refresh
-    s.cp[x] = -1.0
     s.obj[0] -= d.priority[d.loc[x]]
-    refresh_sums(d, s, r)
-    return n
+    refresh(d, s, r)
 
 
 @kernel
@@ -632,7 +525,7 @@ def _dedupe(pending, removed, n, mark):  # pragma: no cover
 
 @kernel
 def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
-                  avg_removed, max_string, blink, seed, step0):  # pragma: no cover
+                  avg_removed, max_string, blink, seed):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
 
     The temperature falls geometrically from ``t_start`` to ``t_end`` over the chain.
@@ -640,13 +533,11 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     ``s`` ends at the chain's current solution. ``adj`` (M, n) lists each customer's
     customers by increasing cost, itself first; ``x`` is the scratch space. Returns
     the number of improvements of ``best``. A ``seed`` < 0 continues the random stream
-    of the previous call (on the same thread) and ``step0`` counts the steps before this
-    call, so chunking a chain changes nothing.
+    of the previous call (on the same thread).
     """
     if seed >= 0:
         np.random.seed(seed)
     k = d.v_cap.shape[0]
-    legs = x.legs
     ruined = x.ruined
     pending = x.pending
     best_unserved = best.obj[0]
@@ -654,10 +545,9 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     improved = 0
     for it in range(iters):
         temp = t_start * (t_end / t_start) ** (it / max(1, iters - 1)) if t_start > 0 else 0.0
-        copy_sol(s, save, False)
+        copy_sol(s, save)
         cur_unserved = s.obj[0]
         cur_cost = plan_cost(s)
-        n = 0
         np_ = 0
         # Ruin: strings from routes near a random served customer.
         served = 0
@@ -698,11 +588,11 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                     y = s.pred[y]
                 for _ in range(length):
                     nxt = s.succ[y]
-                    n = _remove(d, s, y, legs, n)
+                    _remove(d, s, y)
                     pending[np_] = y
                     np_ += 1
                     y = nxt
-                refresh_sums(d, s, r)
+                refresh(d, s, r)
                 ruined[r] = True
                 count += 1
         # Recreate: every removed and every unserved customer, cheapest place first.
@@ -722,7 +612,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
             n_empty = _empty_routes(d, s, x)
             a, _delta = _best_insertion(d, s, z, blink, n_empty, x.empties)
             if a >= 0:
-                n = _insert(d, s, z, a, legs, n)
+                _insert(d, s, z, a)
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False
@@ -732,16 +622,12 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
             accept = new_cost < cur_cost - temp * np.log(1.0 - np.random.random())
         if accept:
             if better(new_unserved, new_cost, best_unserved, best_cost):
-                copy_sol(s, best, True)
+                copy_sol(s, best)
                 best_unserved = new_unserved
                 best_cost = new_cost
                 improved += 1
         else:
-            if d.flow_on:
-                revert_legs(d, s, legs, n)
-            copy_sol(save, s, False)
-        if d.flow_on and (step0 + it) % 32 == 31:
-            refresh_prices(d, s)
+            copy_sol(save, s)
     return improved
 
 
@@ -756,7 +642,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
     probability proportional to tau * eta_b among the unvisited customers of the place's
     candidate list that fit the vehicle's remaining capacity and distance; only when none
     does it draw over all such customers; when there are none it closes the route.
-    ``s`` must be cleared; flows are counted by the caller (``recount``).
+    ``s`` must be cleared; its sums are counted by the caller (``recount``).
     """
     np.random.seed(seed)
     m = d.cost.shape[0]

@@ -1,4 +1,4 @@
-"""Multi-route solutions on cost matrices: state, route aggregates, shared-edge flows.
+"""Multi-route solutions on cost matrices: state and route aggregates.
 
 *Places* are matrix indices: customers and terminals (where vehicles start and end).
 A solution is a set of doubly linked routes over *nodes*: a customer's node is its
@@ -6,20 +6,11 @@ place; route r owns two sentinel nodes, its start ``S_r = M + 2r`` and end
 ``E_r = M + 2r + 1`` (M places), whose places are the vehicle's start and end
 (``FleetData.loc``). Every route always exists; an empty one is ``S_r -> E_r``.
 
-Per node, ``refresh`` keeps prefix sums along its route (load, distance, cost, the
-reversed cost and distance for segment reversal, and the flow price of each arc), so
-a move is priced from a few lookups, like the segment concatenation of HGS/PyVRP.
-
-Flows (DESIGN.md, "Congestion between routes"): each leg between two places follows a
-fixed path of graph edges (a shortest-path tree per source place). Route r crosses
-edge e ``flow[r, e]`` times; the plan's induced congestion is
-
-    I = sum_e w_e * (F_e^2 - sum_r f_re^2),   w_e = t_e * delta * kappa / cap_e,
-
-i.e. every traversal meets the other routes' flow. One traversal more (less) of e by
-route r changes I by exactly +2 w_e (F_e - f_re) (-2 w_e (F_e - f_re) before the
-update), so ``_walk`` updates flows and I together, exactly, and any move is priced
-by applying its leg changes and reverting them. Pure numerics: numpy and numba only.
+Per node, ``refresh`` keeps prefix sums along its route (load, distance, cost, and the
+reversed cost and distance for segment reversal), so a move is priced from a few
+lookups, like the segment concatenation of HGS/PyVRP. The congestion routes cause each
+other is priced into the leg costs by the caller (``service.planning.fleet``), so a
+plan's cost is the sum of its legs. Pure numerics: numpy and numba only.
 """
 
 from __future__ import annotations
@@ -44,14 +35,10 @@ class FleetData(NamedTuple):
 
     ``demand`` columns are (weight, size, items); ``v_cap`` the same, ``inf`` where a
     dimension is unlimited. ``priority`` > 0 marks the customers to plan (0 for
-    terminals and for customers left out before the search). The tree arrays give
-    each leg's path: ``tree_edge[src_row[a], v]`` is the edge into graph node v on the
-    path from place a, ``tree_pred`` the node before it; ``stop_node`` is each place's
-    graph node and ``w`` the per-edge interaction weight. With ``flow_on`` False the
-    tree arrays are empty and the plan cost is the sum of the leg costs.
+    terminals and for customers left out before the search).
     """
 
-    cost: np.ndarray  # (M, M) float64 leg cost on the leg's default path
+    cost: np.ndarray  # (M, M) float64 leg cost
     dist: np.ndarray  # (M, M) float64 leg distance (for max_distance)
     demand: np.ndarray  # (M, 3) float64
     priority: np.ndarray  # (M,) float64
@@ -59,12 +46,6 @@ class FleetData(NamedTuple):
     v_cap: np.ndarray  # (K, 3) float64
     v_maxdist: np.ndarray  # (K,) float64
     v_class: np.ndarray  # (K,) int32 vehicles alike share a class
-    tree_pred: np.ndarray  # (S, N) int32
-    tree_edge: np.ndarray  # (S, N) int32
-    src_row: np.ndarray  # (M,) int32
-    stop_node: np.ndarray  # (M,) int32
-    w: np.ndarray  # (E,) float64
-    flow_on: bool
 
 
 class Sol(NamedTuple):
@@ -79,15 +60,11 @@ class Sol(NamedTuple):
     cdr: np.ndarray  # (V,) the same arcs' distance backwards
     cc: np.ndarray  # (V,) cost from the start to the node
     ccr: np.ndarray  # (V,) the same arcs' cost backwards
-    cp: np.ndarray  # (V,) flow price of the arc node -> succ (a lower-bound helper)
-    ccp: np.ndarray  # (V,) sum of cp from the start up to the node
     load: np.ndarray  # (K, 3)
     rdist: np.ndarray  # (K,)
-    rcost: np.ndarray  # (K,) sum of leg costs (static part)
+    rcost: np.ndarray  # (K,) sum of leg costs
     rlen: np.ndarray  # (K,) int32 customers on the route
-    flow: np.ndarray  # (K, E) int32 traversals per route and edge
-    total: np.ndarray  # (E,) int32 traversals per edge
-    obj: np.ndarray  # (2,) unserved priority, induced congestion I
+    obj: np.ndarray  # (1,) unserved priority
 
 
 def make_data(
@@ -99,9 +76,8 @@ def make_data(
     v_end: np.ndarray,
     v_cap: np.ndarray,
     v_maxdist: np.ndarray,
-    flows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> FleetData:
-    """Check and pack a problem. ``flows`` = (tree_pred, tree_edge, src_row, stop_node, w).
+    """Check and pack a problem.
 
     Raises
     ------
@@ -135,13 +111,6 @@ def make_data(
         # An arc between two terminals is a parked vehicle (an empty route): free.
         a[np.ix_(terminals, terminals)] = 0.0
         return np.ascontiguousarray(a, np.float64)
-    if flows is None:
-        empty = np.zeros((0, 0), np.int32)
-        flows = (empty, empty, np.zeros(m, np.int32), np.zeros(m, np.int32), np.zeros(0))
-        flow_on = False
-    else:
-        flow_on = bool(flows[4].size and flows[4].max() > 0)
-    tree_pred, tree_edge, src_row, stop_node, w = flows
     return FleetData(
         cost=clean(cost), dist=clean(dist),
         demand=np.ascontiguousarray(demand, np.float64),
@@ -149,18 +118,12 @@ def make_data(
         loc=loc, v_cap=np.ascontiguousarray(v_cap, np.float64),
         v_maxdist=np.ascontiguousarray(v_maxdist, np.float64),
         v_class=v_class.astype(np.int32).reshape(-1),
-        tree_pred=np.ascontiguousarray(tree_pred, np.int32),
-        tree_edge=np.ascontiguousarray(tree_edge, np.int32),
-        src_row=np.ascontiguousarray(src_row, np.int32),
-        stop_node=np.ascontiguousarray(stop_node, np.int32),
-        w=np.ascontiguousarray(w, np.float64), flow_on=flow_on,
     )
 
 
 class Scratch(NamedTuple):
     """Working space of the kernels, made once per solve."""
 
-    legs: np.ndarray  # (L, 4) int32 leg changes (route, a, b, sign), also the journal
     seen: np.ndarray  # (K,) bool
     ruined: np.ndarray  # (K,) bool
     empties: np.ndarray  # (K,) int32
@@ -174,7 +137,7 @@ class Scratch(NamedTuple):
 def new_scratch(data: FleetData) -> Scratch:
     m, k, v = data.cost.shape[0], data.v_cap.shape[0], data.loc.shape[0]
     return Scratch(
-        legs=np.zeros((6 * v + 64, 4), np.int32), seen=np.zeros(k, np.bool_),
+        seen=np.zeros(k, np.bool_),
         ruined=np.zeros(k, np.bool_), empties=np.zeros(k, np.int32), perm=np.zeros(k, np.int32),
         pending=np.zeros(2 * m, np.int32), keys=np.zeros(2 * m), mark=np.zeros(v, np.bool_),
         w=np.zeros(2 * m + 16),
@@ -185,13 +148,12 @@ def new_sol(data: FleetData) -> Sol:
     """An empty solution: every route S_r -> E_r, no customer served."""
     m, k = data.cost.shape[0], data.v_cap.shape[0]
     v = m + 2 * k
-    e = data.w.shape[0] if data.flow_on else 0
     s = Sol(
         succ=np.full(v, -1, np.int32), pred=np.full(v, -1, np.int32), route=np.full(v, -1, np.int32),
         pos=np.zeros(v, np.int32), cl=np.zeros((v, 3)), cd=np.zeros(v), cdr=np.zeros(v),
-        cc=np.zeros(v), ccr=np.zeros(v), cp=np.zeros(v), ccp=np.zeros(v),
+        cc=np.zeros(v), ccr=np.zeros(v),
         load=np.zeros((k, 3)), rdist=np.zeros(k), rcost=np.zeros(k), rlen=np.zeros(k, np.int32),
-        flow=np.zeros((k, e), np.int32), total=np.zeros(e, np.int32), obj=np.zeros(2),
+        obj=np.zeros(1),
     )
     clear(data, s)
     return s
@@ -202,16 +164,13 @@ def new_sol(data: FleetData) -> Sol:
 
 @kernel
 def clear(d, s):  # pragma: no cover - compiled
-    """Reset to the empty solution (flows zero, every customer unserved)."""
+    """Reset to the empty solution (every customer unserved)."""
     m = d.cost.shape[0]
     k = d.v_cap.shape[0]
     s.route[:] = -1
     s.succ[:] = -1
     s.pred[:] = -1
-    s.flow[:] = 0
-    s.total[:] = 0
     s.obj[0] = d.priority.sum()
-    s.obj[1] = 0.0
     for r in range(k):
         a = m + 2 * r
         s.succ[a] = a + 1
@@ -233,110 +192,8 @@ def dd(d, a, b):  # pragma: no cover
 
 
 @kernel
-def price(d, s, r, a, b):  # pragma: no cover
-    """Exact change of I if route r traversed leg a -> b once more: 2 sum w (F - f_r).
-
-    The arc between two sentinels is a parked vehicle: it crosses nothing."""
-    m = d.cost.shape[0]
-    if a >= m and b >= m:
-        return 0.0
-    la = d.loc[a]
-    row = d.src_row[la]
-    t = d.stop_node[la]
-    v = d.stop_node[d.loc[b]]
-    p = 0.0
-    while v != t:
-        e = d.tree_edge[row, v]
-        p += d.w[e] * (s.total[e] - s.flow[r, e])
-        v = d.tree_pred[row, v]
-    return 2.0 * p
-
-
-@kernel
-def walk(d, s, r, a, b, sign):  # pragma: no cover
-    """Add (sign 1) or remove (sign -1) one traversal of leg a -> b by route r.
-
-    Updates the flows and returns the exact change of I."""
-    m = d.cost.shape[0]
-    if a >= m and b >= m:
-        return 0.0
-    la = d.loc[a]
-    row = d.src_row[la]
-    t = d.stop_node[la]
-    v = d.stop_node[d.loc[b]]
-    di = 0.0
-    while v != t:
-        e = d.tree_edge[row, v]
-        di += d.w[e] * (s.total[e] - s.flow[r, e])
-        s.total[e] += sign
-        s.flow[r, e] += sign
-        v = d.tree_pred[row, v]
-    return 2.0 * di * sign
-
-
-@kernel
-def apply_legs(d, s, legs, n):  # pragma: no cover
-    """Apply the leg changes legs[:n] = (route, a, b, sign); returns the change of I."""
-    di = 0.0
-    for q in range(n):
-        di += walk(d, s, legs[q, 0], legs[q, 1], legs[q, 2], legs[q, 3])
-    return di
-
-
-@kernel
-def revert_legs(d, s, legs, n):  # pragma: no cover
-    for q in range(n - 1, -1, -1):
-        walk(d, s, legs[q, 0], legs[q, 1], legs[q, 2], -legs[q, 3])
-
-
-@kernel
-def flow_delta(d, s, legs, n):  # pragma: no cover
-    """Exact change of I the leg changes would make, leaving the flows as they were."""
-    di = apply_legs(d, s, legs, n)
-    revert_legs(d, s, legs, n)
-    return di
-
-
-@inline
-def push(legs, n, r, a, b, sign):  # pragma: no cover
-    legs[n, 0] = r
-    legs[n, 1] = a
-    legs[n, 2] = b
-    legs[n, 3] = sign
-    return n + 1
-
-
-@kernel
-def push_chain(s, legs, n, r, a, b, sign, reverse):  # pragma: no cover
-    """Push every arc from node a to node b along the current route (reversed arcs
-    ``succ -> node`` with ``reverse``)."""
-    x = a
-    while x != b:
-        y = s.succ[x]
-        if reverse:
-            n = push(legs, n, r, y, x, sign)
-        else:
-            n = push(legs, n, r, x, y, sign)
-        x = y
-    return n
-
-
-@kernel
 def refresh(d, s, r):  # pragma: no cover
-    """Recompute route r's prefix sums, totals and arc prices from its links."""
-    _refresh(d, s, r, True)
-
-
-@kernel
-def refresh_sums(d, s, r):  # pragma: no cover
-    """Like :func:`refresh`, keeping the arcs' cached prices where they are known; an
-    arc without one (cp < 0: just made) gets its price. For the ruin-and-recreate chain,
-    whose cached prices serve only as a pruning hint; :func:`refresh_prices` renews all."""
-    _refresh(d, s, r, False)
-
-
-@inline
-def _refresh(d, s, r, prices):  # pragma: no cover
+    """Recompute route r's prefix sums and totals from its links."""
     m = d.cost.shape[0]
     x = m + 2 * r
     end = x + 1
@@ -348,7 +205,6 @@ def _refresh(d, s, r, prices):  # pragma: no cover
     s.cdr[x] = 0.0
     s.cc[x] = 0.0
     s.ccr[x] = 0.0
-    s.ccp[x] = 0.0
     k = 0
     while x != end:
         y = s.succ[x]
@@ -363,27 +219,12 @@ def _refresh(d, s, r, prices):  # pragma: no cover
         s.cdr[y] = s.cdr[x] + d.dist[ly, lx]
         s.cc[y] = s.cc[x] + d.cost[lx, ly]
         s.ccr[y] = s.ccr[x] + d.cost[ly, lx]
-        if not d.flow_on:
-            s.cp[x] = 0.0
-        elif prices or s.cp[x] < 0.0:
-            s.cp[x] = price(d, s, r, x, y)
-        s.ccp[y] = s.ccp[x] + s.cp[x]
         x = y
-    s.cp[end] = 0.0
     for q in range(3):
         s.load[r, q] = s.cl[end, q]
     s.rdist[r] = s.cd[end]
     s.rcost[r] = s.cc[end]
     s.rlen[r] = k - 1
-
-
-@kernel
-def refresh_prices(d, s):  # pragma: no cover
-    """Recompute every route's arc prices (they go stale as other routes change)."""
-    if not d.flow_on:
-        return
-    for r in range(d.v_cap.shape[0]):
-        refresh(d, s, r)
 
 
 @kernel
@@ -398,8 +239,8 @@ def fits(d, s, r, w0, w1, w2):  # pragma: no cover
 
 @kernel
 def plan_cost(s):  # pragma: no cover
-    """Static leg costs plus the induced congestion I."""
-    return s.rcost.sum() + s.obj[1]
+    """The sum of the leg costs."""
+    return s.rcost.sum()
 
 
 @kernel
@@ -422,8 +263,8 @@ def _copy(src, dst):  # pragma: no cover
 
 
 @kernel
-def copy_sol(src, dst, with_flows):  # pragma: no cover
-    """dst := src (the flows too when ``with_flows``)."""
+def copy_sol(src, dst):  # pragma: no cover
+    """dst := src."""
     _copy(src.succ, dst.succ)
     _copy(src.pred, dst.pred)
     _copy(src.route, dst.route)
@@ -433,55 +274,22 @@ def copy_sol(src, dst, with_flows):  # pragma: no cover
     _copy(src.cdr, dst.cdr)
     _copy(src.cc, dst.cc)
     _copy(src.ccr, dst.ccr)
-    _copy(src.cp, dst.cp)
-    _copy(src.ccp, dst.ccp)
     _copy(src.load, dst.load)
     _copy(src.rdist, dst.rdist)
     _copy(src.rcost, dst.rcost)
     _copy(src.rlen, dst.rlen)
     _copy(src.obj, dst.obj)
-    if with_flows:
-        _copy(src.flow, dst.flow)
-        _copy(src.total, dst.total)
 
 
 @kernel
 def recount(d, s):  # pragma: no cover
-    """Recompute flows, I and the unserved priority from the links alone."""
+    """Recompute the unserved priority and every route's sums from the links alone."""
     m = d.cost.shape[0]
-    s.flow[:] = 0
-    s.total[:] = 0
-    s.obj[1] = 0.0
     unserved = 0.0
     for x in range(m):
         if d.priority[x] > 0 and s.route[x] < 0:
             unserved += d.priority[x]
     s.obj[0] = unserved
-    if d.flow_on:
-        for r in range(d.v_cap.shape[0]):
-            a = m + 2 * r
-            while a != m + 2 * r + 1:
-                b = s.succ[a]
-                if a >= m and b >= m:  # parked
-                    break
-                la = d.loc[a]
-                row = d.src_row[la]
-                t = d.stop_node[la]
-                v = d.stop_node[d.loc[b]]
-                while v != t:
-                    e = d.tree_edge[row, v]
-                    s.flow[r, e] += 1
-                    s.total[e] += 1
-                    v = d.tree_pred[row, v]
-                a = b
-        induced = 0.0
-        for e in range(d.w.shape[0]):
-            if s.total[e] > 0:
-                own = 0.0
-                for r in range(d.v_cap.shape[0]):
-                    own += s.flow[r, e] * s.flow[r, e]
-                induced += d.w[e] * (s.total[e] * s.total[e] - own)
-        s.obj[1] = induced
     for r in range(d.v_cap.shape[0]):
         refresh(d, s, r)
 

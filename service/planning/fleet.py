@@ -1,12 +1,24 @@
-"""Fleet plans: who can serve what, the solver's data with flows, and re-routing.
+"""Fleet plans: who can serve what, the solver's data, congestion priced into the legs,
+and re-routing.
 
 Before the search, cargo that no AGV could serve alone is set aside with its reason
-(DESIGN.md, "Fleet plans"); the rest goes to :func:`service.aco.fleet.solve_fleet`,
-with the legs' shortest-path trees and the weights w = t_e * delta * kappa / cap_e when
-routes can congest each other. Both live on the contracted graph: a chain's edges are
-always driven together, so its traversals are one count and its weight the sum of its
-edges' (exact: the induced congestion is linear in w for equal flows). After the
-search, :func:`reroute` lets each leg take another path given the other routes' flow.
+(DESIGN.md, "Fleet plans"); the rest goes to :func:`service.aco.fleet.solve_fleet`.
+
+Routes congest each other through the edges they share, and every leg may leave its
+shortest path to avoid the others (:func:`reroute_legs`: each leg in turn takes its
+cheapest path given the other routes' flow, a best response). Pricing a plan with every
+leg fixed on its shortest path overstates what a crowded lift will cost once its legs
+re-route, and a search on that price trades static cost for congestion that re-routing
+removes for free (bench/RESULTS.md). So the search prices the congestion linearly
+instead (:class:`CongestionPrices`): each traversal of chain e costs 2 w_e F_e more, the
+induced congestion one more traversal adds where the plan drives F_e times, with F the
+flows of the plan's re-routed legs averaged over successive prices (the method of
+successive averages of traffic assignment, which keeps the legs crowding one lift from
+all moving to the next). Those prices make a plain matrix of leg costs, searched as fast
+as the static costs, and every plan the search hands back is re-routed and costed
+exactly (:func:`rerouted`). All of it lives on the contracted graph: a chain's edges
+are always driven together, so its traversals are one count and its weight the sum of
+its edges'.
 """
 
 from __future__ import annotations
@@ -18,6 +30,7 @@ import numpy as np
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
 from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
+from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
 from service.planning.report import PlannedRoute
@@ -37,7 +50,8 @@ def interaction_weights(problem: Problem, request: PlanRequest) -> np.ndarray | 
 
 
 def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[Unassigned]]:
-    """The solver's problem over all places, and the cargo no AGV can serve on its own."""
+    """The solver's problem over all places on the static leg costs, and the cargo no AGV
+    can serve on its own."""
     assert request.agvs is not None and problem.agv_start is not None and problem.agv_end is not None
     agvs, n, p = request.agvs, problem.n, problem.n_places
     cap = np.array([[np.inf if v is None else v for v in (a.capacity.weight, a.capacity.size, a.capacity.items)]
@@ -69,28 +83,104 @@ def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[
     priority = np.zeros(p)
     priority[1:n] = np.where(plannable, [c.priority for c in request.cargo], 0.0)
 
-    flows = None
-    w = interaction_weights(problem, request)
-    if w is not None:
-        g, c, paths = problem.graph, problem.contracted, problem.paths
-        assert g is not None and c is not None and paths is not None
-        arrived = paths.pred >= 0
-        into = np.where(arrived, paths.pred, 0)
-        flows = (np.where(arrived, c.tail[into], -1).astype(np.int32), np.where(arrived, c.chain[into], -1).astype(np.int32),
-                 np.arange(p, dtype=np.int32), paths.nodes.astype(np.int32), c.per_chain(g, w))
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
-                     end.astype(np.int32), cap, max_distance, flows)
+                     end.astype(np.int32), cap, max_distance)
     return data, unassigned
 
 
-def reroute(
+class CongestionPrices:
+    """Leg costs with the congestion between routes priced in, for plans of one request.
+
+    ``update`` adds a plan's re-routed flows to the running mean; ``data`` is the search's
+    problem under the mean's prices: each leg on its cheapest path when a traversal of
+    chain e costs its routing weight plus 2 w_e F_e, its cost the leg's handling along
+    that path plus the path's congestion and prices."""
+
+    def __init__(self, problem: Problem, request: PlanRequest):
+        g, c = problem.graph, problem.contracted
+        w = interaction_weights(problem, request)
+        assert w is not None and c is not None and problem.paths is not None
+        self.problem, self.request = problem, request
+        self.w_chain = c.per_chain(g, w)
+        k, n = problem.n_places, problem.n
+        self.size, self.weight, self.special = (np.full(k, fill) for fill in
+                                                (cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL))
+        t = problem.cargo_tensor
+        self.size[1:n], self.weight[1:n], self.special[1:n] = t[1:, 3], t[1:, 4], t[1:, 5]
+        self.mean: np.ndarray | None = None
+        self.updates = 0
+
+    def update(self, flow: np.ndarray) -> None:
+        """Average in one plan's traversals per chain (:func:`chain_flow`)."""
+        self.updates += 1
+        flow = flow.astype(np.float64)
+        self.mean = flow if self.mean is None else self.mean + (flow - self.mean) / self.updates
+
+    def data(self, base: FleetData) -> FleetData:
+        """``base`` (customers, vehicles, limits) over the priced leg costs and distances."""
+        c, paths, m = self.problem.contracted, self.problem.paths, self.request.cost_model
+        price = 2.0 * self.w_chain[c.chain] * (self.mean[c.chain] if self.mean is not None else 0.0)
+        distance, congestion, _ = dijkstra_places(
+            c.indptr, c.indices, np.ascontiguousarray(c.weight + price), c.length,
+            np.ascontiguousarray(c.congestion + price), paths.nodes, paths.nodes)
+        cost = cm.leg_cost(cm.handling(distance, self.size, self.weight, self.special, m.alpha, m.beta, m.gamma),
+                           congestion)
+        k = base.cost.shape[0]
+        return make_data(cost, distance, base.demand, base.priority, base.loc[k::2], base.loc[k + 1::2],
+                         base.v_cap, base.v_maxdist)
+
+
+def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:
+    """Traversals per chain of the contracted graph by legs given as super-arcs."""
+    c = problem.contracted
+    used = [c.chain[leg] for ls in legs for leg in ls]
+    return np.bincount(np.concatenate(used), minlength=c.n_chains) if used else np.zeros(c.n_chains, np.int64)
+
+
+def legs_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], legs: list[list[np.ndarray]]) -> float:
+    """The plan's cost (DESIGN.md) with its legs on the given super-arcs: each leg's handling
+    along its path plus its congestion, plus the induced congestion
+    sum_e w_e (F_e^2 - sum_r f_re^2), as the report computes them."""
+    c, m = problem.contracted, request.cost_model
+    w = c.per_chain(problem.graph, interaction_weights(problem, request))
+    own = np.zeros((len(routes), c.n_chains))
+    static = 0.0
+    for r, (route, ls) in enumerate(zip(routes, legs)):
+        for (i, j), leg in zip(zip(route.places[:-1], route.places[1:]), ls):
+            (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
+            static += float(cm.pair_handling(float(c.length[leg].sum()), (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2,
+                                             m.alpha, m.beta, m.gamma)) + float(c.congestion[leg].sum())
+        if ls:
+            own[r] = chain_flow(problem, [ls])
+    total = own.sum(axis=0)
+    return static + float(w @ (total * total - (own * own).sum(axis=0)))
+
+
+def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float],
+             deadline: float = np.inf, rounds: int = 3) -> tuple[float, list[PlannedRoute], np.ndarray]:
+    """A plan with its legs re-routed (:func:`reroute_legs`): its cost, its routes with their
+    arcs, and its traversals per chain."""
+    legs = reroute_legs(problem, request, routes, max_distance, deadline, rounds)
+    assert legs is not None
+    return legs_cost(problem, request, routes, legs), _with_arcs(routes, legs, problem.contracted), \
+        chain_flow(problem, legs)
+
+
+def route_legs(problem: Problem, routes: list[PlannedRoute]) -> list[list[np.ndarray]]:
+    """Each route's legs along ``problem``'s shortest paths, as super-arcs."""
+    c, paths = problem.contracted, problem.paths
+    return [[leg_super_arcs(c, paths, i, j) for i, j in zip(r.places[:-1], r.places[1:])] if r.stops else []
+            for r in routes]
+
+
+def reroute_legs(
     problem: Problem,
     request: PlanRequest,
     routes: list[PlannedRoute],
     max_distance: list[float],
     deadline: float = np.inf,
     rounds: int = 3,
-) -> list[PlannedRoute]:
+) -> list[list[np.ndarray]] | None:
     """Give each leg its cheapest path through the graph given the other routes' flow.
 
     With the others' flow O fixed, a leg's share of the plan cost along a path is the sum
@@ -99,26 +189,27 @@ def reroute(
     contracted graph, per chain), so a leg never gets worse (nor makes its route longer
     than ``max_distance``); legs are revisited until none changes, at most ``rounds``
     times and until ``deadline`` (``time.perf_counter()``).
+
+    Legs start on ``problem``'s paths; the answer is each route's legs as super-arcs of the
+    contracted graph, None where routes cannot congest each other.
     """
     w = interaction_weights(problem, request)
     g, c, paths = problem.graph, problem.contracted, problem.paths
     if w is None or g is None or c is None or paths is None:
-        return routes
+        return None
     gamma = request.cost_model.gamma
     w_chain = c.per_chain(g, w)
-    legs = [[leg_super_arcs(c, paths, i, j) for i, j in zip(r.places[:-1], r.places[1:])] if r.stops else []
-            for r in routes]
+    legs = route_legs(problem, routes)
     flow = np.array([np.bincount(c.chain[np.concatenate(ls)], minlength=c.n_chains) if ls else
                      np.zeros(c.n_chains, np.int64) for ls in legs])
     total = flow.sum(axis=0)
     length = [float(sum(c.length[leg].sum() for leg in ls)) for ls in legs]
-    changed_any = False
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
             for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.stops else ():
                 if time.perf_counter() > deadline:
-                    return _with_arcs(routes, legs, c) if changed_any else routes
+                    return legs
                 old = legs[r][k]
                 others = (total - flow[r])[c.chain]  # unchanged by r's own legs
                 special = (_special(problem, i) + _special(problem, j)) / 2
@@ -134,11 +225,11 @@ def reroute(
                 np.add.at(flow[r], c.chain[new], 1)
                 np.subtract.at(total, c.chain[old], 1)
                 np.add.at(total, c.chain[new], 1)
-                legs[r][k], changed, changed_any = new, True, True
+                legs[r][k], changed = new, True
                 length[r] += longer
         if not changed:
             break
-    return _with_arcs(routes, legs, c) if changed_any else routes
+    return legs
 
 
 def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> list[PlannedRoute]:
@@ -147,4 +238,12 @@ def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> l
 
 
 def _special(problem: Problem, place: int) -> float:
-    return float(problem.cargo_tensor[place, 5]) if 0 < place < problem.n else cm.DEPOT_SPECIAL
+    return _attributes(problem, place)[2]
+
+
+def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
+    """(size, weight, special) of a place; terminals count as the depot does (Eq. 7)."""
+    if 0 < place < problem.n:
+        t = problem.cargo_tensor[place]
+        return float(t[3]), float(t[4]), float(t[5])
+    return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL

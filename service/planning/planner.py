@@ -50,6 +50,33 @@ _REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
 # Fleets also re-route their legs after the search, until this share of the limit.
 _FLEET_SOLVE_SHARE = 0.9
 _FLEET_REROUTE_SHARE = 0.95
+# Where in its schedule a fleet search whose routes congest each other starts a new phase
+# on leg costs re-priced by the flows of the plans so far (fleet.CongestionPrices): static
+# costs until 0.2, then eight phases. Tuned on the fleet families' tuning seeds.
+_FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+
+
+class _Phase:
+    """The stop of one phase of a fleet search: the request's ``stop``, or ``schedule``
+    reaching ``until``; ``outer`` says whether the request's stop said so (then no phase
+    follows). Work and progress go to and come from the request's stop."""
+
+    def __init__(self, stop: MultipleCriteria, schedule: Callable[[], float], until: float):
+        self.stop, self.schedule, self.until = stop, schedule, until
+        self.outer = False
+
+    def __call__(self, best_cost: float) -> bool:
+        self.outer = self.stop(best_cost)
+        return self.outer or self.schedule() >= self.until
+
+    def progress(self) -> float:
+        return self.stop.progress()
+
+    def remaining(self) -> float:
+        return self.stop.remaining()
+
+    def add_work(self, steps: int) -> None:
+        self.stop.add_work(steps)
 
 
 class NeuralHeuristic(Protocol):
@@ -225,7 +252,7 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
         )
-        def as_planned(plans: list[list[int]]) -> list[PlannedRoute]:
+        def bare(plans: list[list[int]]) -> list[PlannedRoute]:
             return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
                     for k, (a, stops) in enumerate(zip(agvs, plans))]
 
@@ -239,19 +266,42 @@ class Planner:
             order = {c.id: k for k, c in enumerate(request.cargo)}
             return sorted(left, key=lambda u: order[u.id])
 
+        done = 0
+
         def observe(it: int, cost: float, best) -> None:
             def interim() -> PlanResponse:
                 plans, unserved = best()
-                return respond(as_planned(plans), unserved_as_unassigned(unserved), it, params.n_ants, "running")
-            heard(it, cost, interim)
+                return respond(bare(plans), unserved_as_unassigned(unserved), done + it, params.n_ants, "running")
+            heard(done + it, cost, interim)
 
-        result = solve_fleet(data, eta, params, stop, seed=seed, schedule=schedule,
-                             observer=observe if heard is not None else None)
-        routes = as_planned(result.routes)
+        # Where routes congest each other, the search runs in phases: static costs first,
+        # then leg costs with the congestion priced in by the flows of the plans so far
+        # (fleet.CongestionPrices), re-priced at each phase; every phase's plan is re-routed
+        # and costed exactly, and the cheapest is the answer.
+        congests = fleet.interaction_weights(problem, request) is not None
+        prices = fleet.CongestionPrices(problem, request) if congests else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
-        routes = fleet.reroute(problem, request, routes, limits, deadline)
-        stopped = _stopped_by(None, o.iterations, stop, result.iterations)
-        return routes, unserved_as_unassigned(result.unserved), result.iterations, params.n_ants, stopped
+        bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
+        best = None  # ((unserved priority, cost), routes, unserved)
+        plans = None
+        for phase, until in enumerate(bounds):
+            phase_stop = stop if until is None else _Phase(stop, schedule, until)
+            result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
+                                 seed=seed + phase, schedule=schedule,
+                                 observer=observe if heard is not None else None, initial=plans)
+            done += result.iterations
+            plans = result.routes
+            if prices is not None:
+                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline)
+                key = (float(data.priority[result.unserved].sum()), cost)
+                if best is None or key < best[0]:
+                    best = (key, routes, result.unserved)
+                prices.update(flow)
+            if until is None or phase_stop.outer:
+                break
+        routes, unserved = (best[1], best[2]) if best is not None else (bare(plans), result.unserved)
+        stopped = _stopped_by(None, o.iterations, stop, done)
+        return routes, unserved_as_unassigned(unserved), done, params.n_ants, stopped
 
     def _params(self, request: PlanRequest, n: int, beta: float | None, converging: bool) -> ColonyParams:
         """Colony settings for the request. A converging search stops at its first plateau,

@@ -1,4 +1,4 @@
-"""The fleet engine on its own: optimal on tiny instances, exact incremental flows."""
+"""The fleet engine on its own: optimal on tiny instances, exact route sums."""
 
 from __future__ import annotations
 
@@ -86,13 +86,12 @@ def congested():
     req = PlanRequest.model_validate(body)
     problem = build_problem(req)
     data, _ = fleet_data(problem, req)
-    assert data.flow_on
     return req, problem, data
 
 
-def test_incremental_flows_match_a_recount(congested):
-    """After construction, local search and a ruin-and-recreate chain, the induced
-    congestion kept move by move equals a recount from the routes, and the report's."""
+def test_kept_sums_match_a_recount_and_the_report(congested):
+    """After construction, local search and a ruin-and-recreate chain, the route sums kept
+    move by move equal a recount from the links, and the plan's cost is the report's."""
     req, problem, data = congested
     custs = np.flatnonzero(data.priority > 0).astype(np.int32)
     eta_b = expert_heuristic(problem.cost) ** 2
@@ -105,17 +104,17 @@ def test_incremental_flows_match_a_recount(congested):
     construct(data, s, x, np.ones_like(eta_b), eta_b, cand, custs, 3)
     recount(data, s)
     assert local_search(data, s, x, nbr, custs, 20) > 0
-    copy_sol(s, best, True)
-    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5, 0)
+    copy_sol(s, best)
+    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
+    blind = req.model_copy(update={"cost_model": req.cost_model.model_copy(update={"agv_traffic": 0.0})})
     for sol in (s, best):
-        copy_sol(sol, check, True)
+        copy_sol(sol, check)
         recount(data, check)
-        assert sol.obj[1] == pytest.approx(check.obj[1], rel=1e-9)
-        assert (sol.flow == check.flow).all() and (sol.total == check.total).all()
+        for name in ("rcost", "rdist", "load", "rlen", "obj"):
+            assert np.allclose(getattr(sol, name), getattr(check, name), rtol=1e-12), name
         routes = [PlannedRoute(k, [0, *stops, 0]) for k, stops in enumerate(get_routes(data, sol))]
-        _, totals = report(problem, req, routes, [])
+        _, totals = report(problem, blind, routes, [])
         assert totals.cost == pytest.approx(plan_cost(sol), rel=1e-9)
-        assert totals.induced_congestion == pytest.approx(sol.obj[1], rel=1e-9)
 
 
 def test_local_search_never_worsens_and_keeps_capacity(congested):

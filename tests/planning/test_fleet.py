@@ -289,3 +289,31 @@ def test_a_converging_fleet_search_stops_by_work_not_by_a_quiet_spell(planner, m
     monkeypatch.setattr(planner.settings, "fleet_converge_min_steps", 100_000)
     longer = plan(planner, body)
     assert longer["solver"]["iterations"] > first["solver"]["iterations"]
+
+
+def test_a_rerouted_plan_costs_what_the_report_says_and_prices_average():
+    """fleet.rerouted costs a plan exactly as the report does, on its re-routed legs; the
+    congestion prices average the flows they are given and never make a leg cheaper."""
+    from service.aco import MaxIterations
+    from service.aco.fleet import FleetParams, solve_fleet
+    from service.planning.fleet import CongestionPrices, fleet_data, rerouted
+    from service.planning.report import PlannedRoute, report
+
+    body = fleet_request(60, 6, seed=3, levels=3, aisles=6, slots=12)
+    req = PlanRequest.model_validate(body)
+    problem = build_problem(req)
+    data, _ = fleet_data(problem, req)
+    res = solve_fleet(data, None, FleetParams(chain=200), MaxIterations(3), seed=1)
+    routes = [PlannedRoute(a.id, [0, *stops, 0]) for a, stops in zip(req.agvs, res.routes)]
+    cost, with_arcs, flow = rerouted(problem, req, routes, [np.inf] * len(routes))
+    _, totals = report(problem, req, with_arcs, [])
+    assert cost == pytest.approx(totals.cost, rel=1e-9)
+    _, shortest = report(problem, req, routes, [])
+    assert cost <= shortest.cost + 1e-9 and flow.sum() > 0
+    prices = CongestionPrices(problem, req)
+    prices.update(flow)
+    prices.update(3 * flow)
+    assert np.allclose(prices.mean, 2 * flow)
+    priced = prices.data(data)
+    assert (priced.cost >= data.cost - 1e-9).all() and (priced.cost > data.cost + 1e-9).any()
+    assert (priced.priority == data.priority).all() and (priced.v_cap == data.v_cap).all()
