@@ -33,7 +33,7 @@ from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
-from service.planning.report import PlannedRoute
+from service.planning.report import PlannedRoute, place_attributes
 
 _EPS = 1e-9
 
@@ -147,7 +147,7 @@ def legs_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute]
     static = 0.0
     for r, (route, ls) in enumerate(zip(routes, legs)):
         for (i, j), leg in zip(zip(route.places[:-1], route.places[1:]), ls):
-            (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
+            (s1, w1, c1), (s2, w2, c2) = place_attributes(problem, i), place_attributes(problem, j)
             static += float(cm.pair_handling(float(c.length[leg].sum()), (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2,
                                              m.alpha, m.beta, m.gamma)) + float(c.congestion[leg].sum())
         if ls:
@@ -212,7 +212,7 @@ def reroute_legs(
                     return legs
                 old = legs[r][k]
                 others = (total - flow[r])[c.chain]  # unchanged by r's own legs
-                special = (_special(problem, i) + _special(problem, j)) / 2
+                special = (place_attributes(problem, i)[2] + place_attributes(problem, j)[2]) / 2
                 weight = c.length / (gamma * special) + c.congestion + 2 * w_chain[c.chain] * others
                 new = cheapest_super_arcs(c, weight, int(paths.nodes[i]), int(paths.nodes[j]),
                                           limit=float(weight[old].sum()) - _EPS)
@@ -235,15 +235,3 @@ def reroute_legs(
 def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> list[PlannedRoute]:
     return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.stops else None)
             for k, r in enumerate(routes)]
-
-
-def _special(problem: Problem, place: int) -> float:
-    return _attributes(problem, place)[2]
-
-
-def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
-    """(size, weight, special) of a place; terminals count as the depot does (Eq. 7)."""
-    if 0 < place < problem.n:
-        t = problem.cargo_tensor[place]
-        return float(t[3]), float(t[4]), float(t[5])
-    return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL

@@ -112,7 +112,7 @@ def _name(problem: Problem, route: PlannedRoute, place: int, end: bool) -> NodeI
     return "end" if end else "start"
 
 
-def _attributes(problem: Problem, place: int) -> tuple[float, float, float]:
+def place_attributes(problem: Problem, place: int) -> tuple[float, float, float]:
     """(size, weight, special) of a place; terminals count as the depot does (Eq. 7)."""
     if 0 < place < problem.n:
         t = problem.cargo_tensor[place]
@@ -157,7 +157,7 @@ def _graph_legs(problem: Problem, request: PlanRequest, route: PlannedRoute, leg
         edges = [dict(zip(_EDGE_FIELDS, row))
                  for row in zip(path[:-1], path[1:], *(col[s:t] for col in columns))]
         distance, congestion, induced = float(length[s:t].sum()), float(con[s:t].sum()), float(extra[s:t].sum())
-        (s1, w1, c1), (s2, w2, c2) = _attributes(problem, i), _attributes(problem, j)
+        (s1, w1, c1), (s2, w2, c2) = place_attributes(problem, i), place_attributes(problem, j)
         hand = float(cm.pair_handling(distance, (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2, c.alpha, c.beta, c.gamma))
         out.append(Leg.model_validate({
             "from": _name(problem, route, i, False), "to": _name(problem, route, j, k == len(places) - 2),
