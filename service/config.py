@@ -55,16 +55,13 @@ class Settings(BaseSettings):
     # +0.05-0.06% in twice the time.
     converge_iterations_asymmetric: int = Field(8, ge=1)
     converge_share_asymmetric: float = Field(0.5, gt=0, lt=1)
-    # Fleets converge by work, not by a quiet spell: their annealing cools over epochs of
-    # ruin-and-recreate steps, the first max(fleet_converge_min_steps,
-    # fleet_converge_steps_per_pair * n^2) for n cargo and each next twice as long, and stops
-    # once an epoch after the first no longer improves (aco.stop.MaxWork), or at the time
-    # limit. A quiet spell of 10 iterations had stopped 300-cargo fleets at 20-50% of their
-    # limit, still hot, 1-2% above the same search run to its limit.
-    fleet_converge_steps_per_pair: float = Field(1.0, gt=0)
-    fleet_converge_min_steps: int = Field(5_000, ge=1)
-    fleet_converge_tolerance: float = Field(1e-4, ge=0, description="Least relative improvement of an "
-                                            "epoch that earns the fleet search a longer one")
+    # Fleets converge by work, not by a quiet spell: their annealing cools over
+    # max(fleet_converge_min_steps, fleet_converge_steps_per_pair * n^2) ruin-and-recreate
+    # steps for n cargo, or over the time limit where that comes first, and stops when the
+    # cooling is done. A quiet spell of 10 iterations had stopped 300-cargo fleets at
+    # 20-50% of their limit, still hot, 1-2% above the same search run to its limit.
+    fleet_converge_steps_per_pair: float = Field(3.0, gt=0)
+    fleet_converge_min_steps: int = Field(10_000, ge=1)
 
     # Plan jobs.
     data_dir: Path = Field(Path("~/.local/share/nahaco"), description="Where the default job store lives")

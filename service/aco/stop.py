@@ -115,46 +115,34 @@ class NoImprovement:
 
 
 class MaxWork:
-    """Stop once the search has converged by its work (the fleet colony counts its
-    ruin-and-recreate steps, told through :func:`count_work`), in epochs.
+    """Stop once the search has done ``steps`` units of work (the fleet colony counts its
+    ruin-and-recreate steps), told through :func:`count_work`.
 
-    The first epoch is ``steps`` long; each next one ``growth`` times longer than the last.
-    Its progress is the share of the current epoch done, so an annealing schedule that
-    reads the criteria's progress (the largest of them) cools over an epoch, heats again
-    for the next, and cools over the clock instead once the clock is further along. The
-    search has converged when an epoch after the first ends with a best cost no better
-    than at its start by more than ``tolerance`` (relative): a search that still improves
-    goes on to its time limit, and one that has found its plan stops after a few short
-    coolings. Counting work, not time, makes the stop the same on any machine.
+    Its progress is the share done, so an annealing schedule that reads the criteria's
+    progress (the largest of them) cools over whichever runs out first, the clock or the
+    work: a search whose work horizon is shorter than its time limit finishes a whole
+    cooling and stops, converged, and one whose limit is shorter cools over the limit as
+    before. Counting work, not time, makes the stop the same on any machine.
     """
 
-    def __init__(self, steps: int, growth: float = 2.0, tolerance: float = 1e-4):
-        if steps < 1 or growth < 1.0 or tolerance < 0:
-            raise ValueError(f"need steps >= 1, growth >= 1, tolerance >= 0, got {steps}, {growth}, {tolerance}")
-        self.steps, self.growth, self.tolerance = steps, growth, tolerance
-        self.epoch = 0
-        self.done = 0  # work in the current epoch
-        self._epoch_best = float("inf")  # best cost when the current epoch began
-        self.converged = False
+    def __init__(self, steps: int):
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        self.steps = steps
+        self.done = 0
 
     def add_work(self, steps: int) -> None:
         self.done += steps
 
+    @property
+    def converged(self) -> bool:
+        return self.done >= self.steps
+
     def __call__(self, best_cost: float) -> bool:
-        if self.done < self.steps:
-            return False
-        improved = best_cost < self._epoch_best - self.tolerance * abs(self._epoch_best)
-        if self.epoch == 0 or improved:
-            self.epoch += 1
-            self.done = 0
-            self.steps = int(self.steps * self.growth)
-            self._epoch_best = best_cost
-            return False
-        self.converged = True
-        return True
+        return self.converged
 
     def progress(self) -> float:
-        return min(1.0, self.done / self.steps)
+        return self.done / self.steps
 
 
 class Cancelled:

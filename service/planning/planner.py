@@ -168,8 +168,7 @@ class Planner:
             if opts.iterations is not None:
                 criteria.append(MaxIterations(opts.iterations))
             if converging and fleet_plan:
-                criteria.append(MaxWork(fleet_horizon(self.settings, len(request.cargo)),
-                                        tolerance=self.settings.fleet_converge_tolerance))
+                criteria.append(MaxWork(fleet_horizon(self.settings, len(request.cargo))))
             elif converging:
                 k, f = converge_rule(self.settings, problem.cost)
                 criteria.append(NoImprovement(k, f, start=start))
@@ -335,9 +334,11 @@ def converge_rule(settings: Settings, cost: np.ndarray) -> tuple[int, float]:
 
 
 def fleet_horizon(settings: Settings, n_cargo: int) -> int:
-    """Ruin-and-recreate steps of the first epoch of a converging fleet search of
-    ``n_cargo`` cargo (:class:`service.aco.stop.MaxWork`): quadratic in the cargo, as a
-    step's recreate scans every route."""
+    """Ruin-and-recreate steps a converging fleet search of ``n_cargo`` cargo cools over.
+
+    Quadratic in the cargo, as a step's recreate scans every route: 20 cargo take 10,000
+    steps (a 140 ms request), 100 cargo on 8 AGVs 30,000 (0.75 s), and from about 200
+    cargo the horizon outlasts a 5 s limit, which then paces the search alone."""
     s = settings
     return max(s.fleet_converge_min_steps, math.ceil(s.fleet_converge_steps_per_pair * n_cargo * n_cargo))
 

@@ -42,18 +42,4 @@ def test_max_work_counts_what_it_is_told_through_every_wrapper():
     assert not stop(1.0) and 0.4 <= progress(stop) < 0.41
     count_work(MaxRuntime(1.0), 10)  # criteria that count no work ignore it
     count_work(stop, 60)
-    assert progress(stop) == 1.0
-
-
-def test_max_work_goes_on_while_an_epoch_improves_and_stops_when_one_does_not():
-    from service.aco import MaxWork
-
-    work = MaxWork(100, growth=2.0, tolerance=1e-3)
-    work.add_work(100)
-    assert not work(10.0) and work.epoch == 1 and work.progress() == 0.0  # the first epoch never decides
-    work.add_work(150)
-    assert not work(9.0)  # mid-epoch
-    work.add_work(50)
-    assert not work(9.0) and work.epoch == 2 and work.steps == 400  # improved by 10%: a longer epoch
-    work.add_work(400)
-    assert work(8.999) and work.converged  # 0.01% better: converged
+    assert stop(1.0) and work.converged and progress(stop) == 1.0
