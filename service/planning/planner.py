@@ -47,7 +47,8 @@ _SOLVE_SHARE = 0.97
 # Writing the report costs about this much per stop (per leg): a graph leg carries some
 # 25 edge records (measured: 12 ms for 100 stops, 120 ms for 500); a metric leg one.
 _REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
-# Fleets also re-route their legs after the search, until this share of the limit.
+# A fleet search stops at the first share of the limit; re-routing the legs of each
+# phase's plan may go on until the second.
 _FLEET_SOLVE_SHARE = 0.9
 _FLEET_REROUTE_SHARE = 0.95
 # Where in its schedule a fleet search whose routes congest each other starts a new phase
@@ -252,6 +253,7 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
         )
+
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:
             return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
                     for k, (a, stops) in enumerate(zip(agvs, plans))]
