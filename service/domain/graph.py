@@ -101,7 +101,8 @@ def build_graph(warehouse: Warehouse, costs: CostModel) -> WarehouseGraph:
     time = fill(1, length / costs.speed)
     traffic = fill(2, 0.0)
     capacity = fill(3, costs.default_capacity)
-    congestion = cm.edge_congestion(time, traffic, capacity, costs.delta)
+    with np.errstate(over="ignore"):  # an overflow is refused with the field (problem._check_path_sums)
+        congestion = cm.edge_congestion(time, traffic, capacity, costs.delta)
     directed = np.array([e.directed for e in warehouse.edges], dtype=bool)
 
     # Arcs: every edge forwards, undirected ones backwards too.

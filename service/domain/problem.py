@@ -123,6 +123,8 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
     metric = _metric(request)
     _check_ids(request)
     graph = _graph(request, metric)
+    if graph is not None:
+        _check_path_sums(graph)
 
     def node_of(nid: NodeId, field: str) -> int:
         assert graph is not None
@@ -212,12 +214,14 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         distance, pad(size, cm.DEPOT_SIZE), pad(weight, cm.DEPOT_WEIGHT), pad(special, cm.DEPOT_SPECIAL),
         c.alpha, c.beta, c.gamma,
     )
+    cost = cm.leg_cost(hand, congestion, out=hand)  # in the handling's own buffer
+    _check_finite(distance, cost, request, metric, graph)
     return Problem(
         stop_ids=[DEPOT] + [cg.id for cg in request.cargo],
         cargo_tensor=tensor,
         distance=distance,
         congestion=congestion,
-        cost=cm.leg_cost(hand, congestion, out=hand),  # in the handling's own buffer
+        cost=cost,
         graph=graph,
         stop_nodes=place_nodes,
         contracted=contracted,
@@ -299,6 +303,58 @@ def _given_matrix(request: PlanRequest, n: int) -> tuple[np.ndarray, np.ndarray]
         np.fill_diagonal(a, 0.0)
         out.append(a)
     return out[0], out[1]
+
+
+# The largest sum of leg figures a plan may reach (see _check_finite).
+_MAX_PLAN_FIGURE = 1e15
+
+
+def _check_path_sums(graph: WarehouseGraph) -> None:
+    """A path's length and congestion must stay finite in float64. A shortest path uses
+    each arc at most once, so the sums over all arcs bound them; edges of 1e308 each pass
+    the check of a number and overflow in a path (which would read as unreachable)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.sum(graph.arc_length) + np.sum(graph.arc_congestion))
+    if not total * 4 <= _MAX_PLAN_FIGURE:
+        raise InvalidRequest("out_of_range", "edge lengths, times or traffic so large that a path's length "
+                             "or congestion would overflow float64", "warehouse.edges")
+
+
+def _check_finite(distance: np.ndarray, cost: np.ndarray, request: PlanRequest, metric: str,
+                  graph: WarehouseGraph | None) -> None:
+    """Every sum the search and the report make must stay finite and well within float64.
+
+    Coordinates, matrix entries, sizes or weights near 1e308 each pass the finite check of
+    a number and overflow in their sums (a leg's distance, a route's cost), and a search on
+    infinite costs never ends; nor, as seen, does one on costs near 1e306. A plan adds up
+    at most 2 P legs (P places), so the largest leg figure times 2 P must stay within
+    ``_MAX_PLAN_FIGURE``, far beyond any warehouse's. In a graph an infinite distance means
+    unreachable (checked apart), and a leg's cost is bounded by the sums over all arcs
+    (:func:`_check_path_sums`) and the largest handling term."""
+    legs = 2 * distance.shape[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        if graph is None:
+            largest = max(float(np.max(distance, initial=0.0)), float(np.max(cost, initial=0.0)))
+        else:
+            c, t = request.cost_model, np.array([(cg.size, cg.weight, cg.special) for cg in request.cargo])
+            arcs = float(np.sum(graph.arc_length) + np.sum(graph.arc_congestion))
+            extra = float(np.max(c.alpha * t[:, 0] + c.beta * t[:, 1], initial=0.0))
+            largest = (arcs + extra) / (c.gamma * min(1.0, float(np.min(t[:, 2], initial=1.0)))) + arcs
+        fits = largest * legs <= _MAX_PLAN_FIGURE
+    if fits:
+        return
+    if graph is not None:
+        weights = np.array([c.alpha * cg.size + c.beta * cg.weight for cg in request.cargo])
+        raise InvalidRequest("out_of_range", "sizes or weights so large that a plan's cost would exceed 1e15",
+                             f"cargo[{int(np.argmax(weights))}]")
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~((distance * legs <= _MAX_PLAN_FIGURE) & (cost * legs <= _MAX_PLAN_FIGURE))
+    row = int(np.argmax(bad.sum(axis=1) + bad.sum(axis=0)))  # the stop far from all the others
+    n = len(request.cargo) + 1
+    field = "depot" if row == 0 else (f"cargo[{row - 1}]" if row < n else "agvs")
+    what = "matrix entries" if metric == "matrix" else "coordinates"
+    raise InvalidRequest("out_of_range", f"{what} so large that the plan's sums of distances or costs "
+                         "would exceed 1e15", field)
 
 
 def _check_reachable(distance: np.ndarray, request: PlanRequest) -> None:

@@ -175,7 +175,21 @@ BAD = [
     ("time limit too long", _mut("solver.time_limit_ms", 10**7), 422, "out_of_range", "solver.time_limit_ms"),
     ("unknown model version", _mut("solver", {"heuristic": "neural", "model_version": 42}), 422, "unknown_model_version", "solver.model_version"),
     ("neural without a model", _mut("solver", {"heuristic": "neural"}), 503, "no_model", "solver.heuristic"),
+    ("lengths whose sums overflow", lambda b: [e.update(length=1e308) for e in b["warehouse"]["edges"]],
+     422, "out_of_range", "warehouse.edges"),
+    ("weights whose costs overflow", _mut("cargo[1].weight", 1e308), 422, "out_of_range", "cargo[1]"),
 ]
+
+
+@pytest.mark.parametrize("metric", ["euclidean", "manhattan"])
+def test_coordinates_whose_distances_overflow_are_refused(client, metric):
+    """Each coordinate is finite, their distances are not (issue 21: such a request held a
+    planning thread for good): 422 naming the far cargo, before any search."""
+    body = {"metric": metric, "depot": {"x": 0, "y": 0},
+            "cargo": [{"id": k, "x": 1e308 if k == 3 else float(k), "y": 0.0} for k in range(1, 6)]}
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"]["code"], r.json()["error"]["field"]) == ("out_of_range", "cargo[2]")
 
 
 @pytest.mark.parametrize(("name", "mutate", "status", "code", "field"), BAD, ids=[b[0] for b in BAD])
