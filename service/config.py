@@ -84,6 +84,10 @@ class Settings(BaseSettings):
         "the next is refused at once with 503 and Retry-After"
     )
     warmup: bool = Field(True, description="Compile the kernels before /readyz turns 200")
+    stall_margin_s: float = Field(
+        5.0, gt=0, description="A plan still running this long past its deadline is overdue: counted in "
+        "nahaco_planning_threads_overdue, /readyz answers 503, and shutdown stops waiting for it"
+    )
 
     @field_validator("model_store", "data_dir")
     @classmethod

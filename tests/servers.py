@@ -19,14 +19,16 @@ def free_port() -> int:
 
 
 class ServerProcess:
-    """`python -m service serve` on a free port with ``env`` added, ready when made."""
+    """`python -m service serve` (or another ``module``'s) on a free port with ``env``
+    added, ready when made."""
 
-    def __init__(self, env: dict | None = None, log: Path | None = None, ready_within: float = 300.0):
+    def __init__(self, env: dict | None = None, log: Path | None = None, ready_within: float = 300.0,
+                 module: str = "service"):
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.log_path = log
         out = open(log, "w") if log is not None else subprocess.DEVNULL
-        self.proc = subprocess.Popen([sys.executable, "-m", "service", "serve", "--port", str(self.port)],
+        self.proc = subprocess.Popen([sys.executable, "-m", module, "serve", "--port", str(self.port)],
                                      env={**os.environ, **(env or {})}, stdout=out, stderr=subprocess.STDOUT)
         deadline = time.time() + ready_within
         while True:

@@ -17,7 +17,27 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-_EPS = 1e-10
+# A move must gain more than this share of the tour's cost. An absolute tolerance let
+# rounding pass for a gain once costs grew past 1e6 with near-duplicate stops (their
+# arcs below the sums' last bit): 2-opt then undid and redid one move for good
+# (issue 21). Each move's delta is exact to a few units in the last place of the tour's
+# cost (asymmetric moves read prefix sums of it), far below this.
+_REL_EPS = 1e-12
+# No descent applies more moves than this many per stop (plus a few): one from an ant's
+# tour applies under one per stop, one from a random tour a few. Only a tolerance
+# defeated by rounding would reach it; the bound keeps a thread's work finite whatever
+# the numbers.
+_MOVES_PER_STOP = 64
+
+
+@nb.njit(cache=True, nogil=True)
+def _tolerance(tour_cost):  # pragma: no cover
+    return _REL_EPS * abs(tour_cost)
+
+
+@nb.njit(cache=True, nogil=True)
+def _max_moves(n):  # pragma: no cover
+    return _MOVES_PER_STOP * n + 1024
 
 
 @nb.njit(cache=True, nogil=True)
@@ -82,7 +102,7 @@ def _push(city, queue, inq, state):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state):  # pragma: no cover
+def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state, eps):  # pragma: no cover
     """Best-first 2-opt around stop a; applies the first improving move. Returns delta."""
     n = t.shape[0]
     i = pos[a]
@@ -114,7 +134,7 @@ def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state):  # pragma: n
                 delta = cost[b, d] + cost[a, c] - cost[b, a] - cost[d, c]
             if asym:
                 delta += _run(B, p, q, n) - _run(F, p, q, n)
-            if delta < -_EPS:
+            if delta < -eps:
                 if asym:
                     _reverse(t, pos, p, q)
                     _prefix(t, cost, F, B)
@@ -129,7 +149,7 @@ def _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state):  # pragma: n
 
 
 @nb.njit(cache=True, nogil=True)
-def _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pragma: no cover
+def _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, eps):  # pragma: no cover
     """Move the run of 1-3 stops starting at a elsewhere, forwards or reversed."""
     n = t.shape[0]
     i = pos[a]
@@ -142,7 +162,7 @@ def _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # p
         p = t[(i - 1) % n]
         nx = t[(e + 1) % n]
         gain = cost[p, s0] + cost[se, nx] - cost[p, nx]
-        if gain <= _EPS:
+        if gain <= eps:
             continue
         fwd_int = 0.0
         rev_int = 0.0
@@ -166,7 +186,7 @@ def _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # p
                 d_rev = cost[u, se] + cost[s0, v] - cost[u, v] - gain + rev_int - fwd_int
                 rev = d_rev < d_fwd
                 delta = d_rev if rev else d_fwd
-                if delta >= -_EPS:
+                if delta >= -eps:
                     continue
                 pu = pos[u]
                 pv = pos[v]
@@ -210,7 +230,7 @@ def _swap_blocks(t, pos, start, len1, len2):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # pragma: no cover
+def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, eps):  # pragma: no cover
     """Or-3opt: swap the adjacent runs b..p and c..e after a (no reversal).
 
     Cuts (a,b), (p,c), (e,f) and joins (a,c), (e,b), (p,f): a 3-opt move that keeps
@@ -222,7 +242,7 @@ def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # prag
     for r in range(cand.shape[1]):
         c = cand[a, r]
         g1 = cost[a, b] - cost[a, c]
-        if g1 <= _EPS:
+        if g1 <= eps:
             break
         rc = (pos[c] - i) % n
         if rc < 2:
@@ -235,7 +255,7 @@ def _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state):  # prag
                 continue
             f = t[(pos[e] + 1) % n]
             delta = cost[a, c] + cost[e, b] + cost[p, f] - cost[a, b] - cost[p, c] - cost[e, f]
-            if delta < -_EPS:
+            if delta < -eps:
                 lb, lc = rc - 1, re - rc + 1
                 lr = n - lb - lc
                 if lb + lc <= lc + lr and lb + lc <= lr + lb:
@@ -335,7 +355,7 @@ def _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
+def _lk3(a, t, pos, cost, cand, buf, queue, inq, state, eps):  # pragma: no cover
     """A sequential 3-opt move from stop a (LK to depth 3, symmetric costs): break {t1,t2},
     join {t2,t3} with t3 a neighbour of t2, break {t3,t4}, join {t4,t5} with t5 a
     neighbour of t4, break {t5,t6}, close {t6,t1}; each partial gain must stay positive."""
@@ -347,7 +367,7 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
         for r3 in range(k):
             t3 = cand[t2, r3]
             g1 = g0 - cost[t2, t3]
-            if g1 <= _EPS:
+            if g1 <= eps:
                 break
             if t3 == t1:
                 continue
@@ -359,7 +379,7 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
                 for r5 in range(k):
                     t5 = cand[t4, r5]
                     g3 = g2 - cost[t4, t5]
-                    if g3 <= _EPS:
+                    if g3 <= eps:
                         break
                     if t5 == t1 or t5 == t2 or t5 == t3:
                         continue
@@ -368,7 +388,7 @@ def _lk3(a, t, pos, cost, cand, buf, queue, inq, state):  # pragma: no cover
                         if t6 == t1 or t6 == t2 or t6 == t3 or t6 == t4:
                             continue
                         gain = g3 + cost[t5, t6] - cost[t6, t1]
-                        if gain > _EPS and _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):
+                        if gain > eps and _three_opt_move(t, pos, t1, t2, t3, t4, t5, t6, buf):
                             for x in (t1, t2, t3, t4, t5, t6):
                                 _push(x, queue, inq, state)
                             return -gain
@@ -452,7 +472,7 @@ def _chain_step(t, pos, t2, t3, fw):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _lk(a, t, pos, cost, cand, lk, queue, inq, state):  # pragma: no cover
+def _lk(a, t, pos, cost, cand, lk, queue, inq, state, eps):  # pragma: no cover
     """A Lin-Kernighan move from t1 = a (symmetric costs): a chain of 2-opt steps, each
     dropping {t1,t2}, joining t2 to a neighbour t3, dropping {t4,t3} and closing {t1,t4},
     the closed tour after every step a valid one. The chain goes deeper while its gain
@@ -465,9 +485,9 @@ def _lk(a, t, pos, cost, cand, lk, queue, inq, state):  # pragma: no cover
         meta[0, 2] = _next(t, pos, a, fw)
         meta[0, 3] = 1 if fw else 0
         gain[0] = cost[a, meta[0, 2]]
-        meta[0, 0] = _chain_options(t, pos, cost, cand, a, 0, 0.0, opt, val, meta, gain, edges)
+        meta[0, 0] = _chain_options(t, pos, cost, cand, a, 0, eps, opt, val, meta, gain, edges)
         meta[0, 1] = 0
-        best, best_d = _EPS, -1
+        best, best_d = eps, -1
         d = 0
         while d >= 0:
             breadth = _LK_BREADTH[d] if d < len(_LK_BREADTH) else 1
@@ -510,28 +530,32 @@ def _lk(a, t, pos, cost, cand, lk, queue, inq, state):  # pragma: no cover
 
 
 @nb.njit(cache=True, nogil=True)
-def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep):  # pragma: no cover
-    """Apply improving moves until no active stop has one. Returns the total delta.
+def _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep, eps):  # pragma: no cover
+    """Apply moves gaining more than ``eps`` until no active stop has one, or
+    :func:`_max_moves` have applied. Returns the total delta.
 
     ``buf`` is (n,) int32 scratch for the 3-opt move, ``lk`` the :func:`lk_scratch` of
     the Lin-Kernighan chains, tried only when ``deep``."""
     n = t.shape[0]
     total = 0.0
-    while state[1] > 0:
+    moves_left = _max_moves(n)
+    while state[1] > 0 and moves_left > 0:
         a = queue[state[0]]
         state[0] = (state[0] + 1) % n
         state[1] -= 1
         inq[a] = False
-        d = _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state)
+        d = _two_opt(a, t, pos, cost, cand, asym, F, B, queue, inq, state, eps)
         if d == 0.0:
-            d = _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
+            d = _or_opt(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, eps)
         if d == 0.0:
-            d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state)
+            d = _or3(a, t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, eps)
         if d == 0.0 and not asym:
-            d = _lk3(a, t, pos, cost, cand, buf, queue, inq, state)
+            d = _lk3(a, t, pos, cost, cand, buf, queue, inq, state, eps)
         if d == 0.0 and deep and not asym:
-            d = _lk(a, t, pos, cost, cand, lk, queue, inq, state)
-        total += d
+            d = _lk(a, t, pos, cost, cand, lk, queue, inq, state, eps)
+        if d != 0.0:
+            total += d
+            moves_left -= 1
     return total
 
 
@@ -588,7 +612,8 @@ def local_search(t, cost, cand, cand_in, asym, ref, deep):  # pragma: no cover
     if 4 * changed > n:
         for k in range(n):
             _push(t[k], queue, inq, state)
-    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32), lk_scratch(cand.shape[1]), deep)
+    _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, np.empty(n, np.int32),
+             lk_scratch(cand.shape[1]), deep, _tolerance(tour_cost(t, cost)))
     return tour_cost(t, cost)
 
 
@@ -612,6 +637,7 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
     cur = t.copy()
     cur_cost = best_cost
     thr = accept * best_cost / n
+    eps = _tolerance(best_cost)
     pos = np.empty(n, np.int32)
     for k in range(n):
         pos[t[k]] = k
@@ -644,11 +670,11 @@ def iterated_local_search(t, cost, cand, cand_in, asym, kicks, max_segment, seed
             _prefix(t, cost, F, B)
         for c in (x, y, ca0, cae, cb0, cbe):
             _push(c, queue, inq, state)
-        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep)
-        if delta < -_EPS or (thr > 0.0 and cur_cost + delta < best_cost + thr):
+        delta += _descend(t, pos, cost, cand, cand_in, asym, F, B, queue, inq, state, buf, lk, deep, eps)
+        if delta < -eps or (thr > 0.0 and cur_cost + delta < best_cost + thr):
             cur_cost += delta
             cur[:] = t
-            if cur_cost < best_cost - _EPS:
+            if cur_cost < best_cost - eps:
                 best_cost = cur_cost
                 best[:] = t
         else:

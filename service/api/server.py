@@ -2,11 +2,15 @@
 
 On SIGTERM or SIGINT the service stops admitting plans and ``/readyz`` answers 503 at
 once; uvicorn then closes the listening socket and waits for the requests in flight,
-for as long as the longest time limit allows, before the process exits 0.
+for as long as the longest time limit allows, before the process exits 0. A planning
+thread still running past its deadline and the stall margin is not waited for: the
+process exits 1 without it.
 """
 
 from __future__ import annotations
 
+import logging
+import os
 import signal
 
 import uvicorn
@@ -38,4 +42,12 @@ def serve(settings: Settings, host: str, port: int) -> None:
     # default action ends the process (exit status -15). A drained stop is a normal exit:
     # let the re-raised SIGTERM find a handler that does nothing, and return (status 0).
     signal.signal(signal.SIGTERM, lambda *_: None)
-    DrainingServer(config, app.state.service).run()
+    service = app.state.service
+    DrainingServer(config, service).run()
+    if service.watchdog.running():
+        # A planning thread outlived its deadline and the grace period (a defect, logged and
+        # counted while it ran): the interpreter would wait for it at exit, for good.
+        logging.getLogger("service").error("exiting without the %d planning threads still running",
+                                           service.watchdog.running())
+        logging.shutdown()
+        os._exit(1)

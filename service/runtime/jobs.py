@@ -71,8 +71,9 @@ class Jobs:
     def start(self) -> None:
         self.queue.start()
 
-    def stop(self) -> None:
-        self.queue.stop()
+    def stop(self, grace: float) -> None:
+        """Stop taking jobs; wait up to ``grace`` s for those planning here."""
+        self.queue.stop(grace)
         self.deliverer.close()
         self.store.close()
 
@@ -226,8 +227,11 @@ class Jobs:
             self.store.update(job_id, progress=figures, result=progress.best().model_dump(mode="json"))
             self.store.add_event(job_id, "progress", figures)
 
-        return self.service.planner.plan(request, start=time.perf_counter(), plan_id=job_id, cancel=cancel,
-                                         on_progress=published)
+        start = time.perf_counter()
+        deadline = start + (time_limit_ms(self.settings, request) or self.settings.max_time_limit_ms) / 1000.0
+        with self.service.watchdog.watch(deadline, job_id):
+            return self.service.planner.plan(request, start=start, plan_id=job_id, cancel=cancel,
+                                             on_progress=published)
 
     def _watch_cancel(self, job_id: str, cancel: threading.Event) -> None:
         """Pick up a cancel request set by any replica (the store is the only channel)."""
@@ -293,10 +297,11 @@ class LocalQueue:
             self._wake.wait(0.2)
             self._wake.clear()
 
-    def stop(self, timeout: float = 120.0) -> None:
+    def stop(self, grace: float) -> None:
         self._stop.set()
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
+        end = time.monotonic() + grace
         for t in self._running:
-            t.join(timeout=timeout)
+            t.join(timeout=max(0.0, end - time.monotonic()))

@@ -45,6 +45,10 @@ class Metrics:
             "nahaco_plan_queue_wait_seconds", "Time from a plan's arrival to its start on a planning thread",
             registry=r, buckets=(0.001, 0.005, 0.01, 0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10),
         )
+        self.overdue = Gauge(
+            "nahaco_planning_threads_overdue", "Plans still running NAHACO_STALL_MARGIN_S past their deadline",
+            registry=r,
+        )
         self.model_info = Gauge(
             "nahaco_model_in_use", "1 for the default model version", ["name", "version"], registry=r
         )

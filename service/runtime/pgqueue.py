@@ -110,9 +110,9 @@ class ProcrastinateQueue:
         assert self.loop is not None
         asyncio.run_coroutine_threadsafe(self.task.defer_async(job_id=job_id), self.loop).result(timeout=30)
 
-    def stop(self) -> None:
+    def stop(self, grace: float) -> None:
         """Stop fetching; the jobs planning here finish first (procrastinate's graceful stop)."""
         if self.loop is not None and self._main is not None and not self.loop.is_closed():
             self.loop.call_soon_threadsafe(self._main.cancel)
         if self._thread is not None:
-            self._thread.join(timeout=self.jobs.settings.max_time_limit_ms / 1000 + 10)
+            self._thread.join(timeout=grace + 5)

@@ -19,6 +19,7 @@ from service.runtime.admission import Admission, Ticket
 from service.runtime.jobs import Jobs
 from service.runtime.jobstore import open_store
 from service.runtime.metrics import Metrics
+from service.runtime.watchdog import Watchdog
 from service.store import ModelStore
 
 log = logging.getLogger("service")
@@ -44,6 +45,8 @@ class Service:
     def __init__(self, settings: Settings):
         self.settings = settings
         self.metrics = Metrics()
+        self.watchdog = Watchdog(settings.stall_margin_s)
+        self.metrics.overdue.set_function(lambda: len(self.watchdog.overdue()))
         self.store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
         self.planner = Planner(settings, self.store)
         self.pool = _planning_pool(settings.workers)
@@ -87,12 +90,20 @@ class Service:
         self._draining.set()
         self.admission.close()
 
-    def stop(self) -> None:
+    def stop(self) -> bool:
+        """Drain, let the plans in flight finish, close the job store. Waits for a plan no
+        longer than its deadline plus the stall margin; returns False if some are still
+        running then (overdue: the process should exit without waiting for them)."""
         self.drain()
+        grace = self.settings.max_time_limit_ms / 1000.0 + self.settings.stall_margin_s
         if self.jobs is not None:
-            self.jobs.stop()  # its running jobs finish on the pool first
-        self.pool.shutdown(wait=True, cancel_futures=True)
+            self.jobs.stop(grace)  # its running jobs finish on the pool first
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        idle = self.watchdog.wait_idle()
+        if not idle:
+            log.error("stopping with %d plans still running past their deadline", self.watchdog.running())
         self._stopped = True
+        return idle
 
     def _warmup(self) -> None:
         t = time.perf_counter()
@@ -128,9 +139,11 @@ class Service:
 
     def readiness(self) -> tuple[bool, dict]:
         """Ready once the kernels are warm and the default model is loaded, or the
-        store is empty (expert-only mode, said in the body); never while draining."""
+        store is empty (expert-only mode, said in the body); never while draining, nor while
+        a planning thread is overdue (a defect: the body says how many)."""
         model = self.store.default()
         expert_only = model is None and self.store.expert_only()
+        overdue = self.watchdog.overdue()
         body = {
             "kernels_warm": self._warm.is_set(),
             "draining": self._draining.is_set(),
@@ -139,7 +152,12 @@ class Service:
         }
         if model is None:
             body["reason"] = self.store.empty_reason()
-        ready = self._warm.is_set() and (model is not None or expert_only) and not self._draining.is_set()
+        if overdue:
+            body["overdue_plans"] = len(overdue)
+            body["reason"] = (f"{len(overdue)} planning threads have run over {self.settings.stall_margin_s:g} s "
+                              "past their deadline")
+        ready = (self._warm.is_set() and (model is not None or expert_only) and not self._draining.is_set()
+                 and not overdue)
         return ready, body
 
     # ---------------------------------------------------------------- planning
@@ -210,7 +228,8 @@ class Service:
         self.metrics.queue_wait.observe(ticket.started - ticket.arrival)
         if ticket.queued and ticket.started >= ticket.deadline:
             raise self._expired(ticket)
-        return self.planner.plan(request, start=ticket.arrival)
+        with self.watchdog.watch(ticket.deadline):
+            return self.planner.plan(request, start=ticket.arrival)
 
     def _expired(self, ticket: Ticket) -> DeadlineExceeded:
         self.metrics.rejections.labels("deadline_exceeded").inc()

@@ -115,7 +115,7 @@ def test_lin_kernighan_move_is_exact_or_refused(n, seed):
     for a in range(n):
         queue, inq, state = np.empty(n, np.int32), np.zeros(n, np.bool_), np.zeros(2, np.int64)
         before, old = t.copy(), tour_cost(t, c)
-        delta = _lk(a, t, pos, ls.cost, ls.cand, scratch, queue, inq, state)
+        delta = _lk(a, t, pos, ls.cost, ls.cand, scratch, queue, inq, state, 1e-12 * old)
         assert sorted(t.tolist()) == list(range(n))
         assert np.array_equal(pos[t], np.arange(n))
         if delta == 0.0:
