@@ -73,8 +73,16 @@ class Settings(BaseSettings):
     job_heartbeat_s: float = Field(2.0, gt=0, description="PostgreSQL: workers' heartbeat interval")
     job_stalled_s: float = Field(10.0, gt=0, description="PostgreSQL: a worker silent this long has died; its "
                                  "jobs are taken up by another")
+    max_jobs: int = Field(1_000, ge=1, description="Plan jobs queued or running at once; beyond, 503 and Retry-After")
+    max_job_bytes: int = Field(5_000_000, gt=0, description="Largest stored request of a job (413 beyond)")
+    job_retention_s: float = Field(7 * 86_400.0, gt=0, description="Finished jobs and their events are deleted "
+                                   "this long after they end (7 days)")
     webhook_secret: str | None = Field(None, description="Standard Webhooks secret for callbacks without their own")
     webhook_max_seconds: float = Field(60.0, gt=0, description="How long a webhook is retried")
+    webhook_allow: str | None = Field(None, description="Comma-separated hosts and CIDR networks callbacks may "
+                                      "reach besides public addresses (e.g. 10.1.0.0/16,hooks.internal)")
+    webhook_workers: int = Field(8, ge=1, description="Webhook deliveries at once, per replica")
+    webhook_per_host: int = Field(2, ge=1, description="Webhook deliveries at once to one host, per replica")
     idempotency_ttl_s: float = Field(86_400.0, gt=0, description="How long Idempotency-Keys are kept (24 h)")
 
     # Execution.

@@ -4,10 +4,16 @@ The same key with the same body replays the first answer (and says so in
 ``Idempotent-Replayed``); with another body it is 422; while the first is still being
 served, 409. Answers that say "try again" (5xx: overloaded, deadline, failure) are not
 kept, so a retry with the key runs anew. Keys live ``idempotency_ttl_s`` (24 h).
+
+A key being served is held under a lease that the serving replica renews while it
+works: if it dies (kill -9), the lease runs out after ``job_stalled_s`` and a retry with
+the same body is served anew, instead of 409 for a day.
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
 from collections.abc import Awaitable, Callable
 
@@ -42,7 +48,9 @@ async def idempotent(service: Service, scope: str, key: str | None, fingerprint:
     store = service.jobs.store
     stored = f"{scope}:{_checked(key)}"
     print_ = await anyio.to_thread.run_sync(fingerprint)  # a large body: off the event loop
-    state = await anyio.to_thread.run_sync(store.begin_key, stored, print_, service.settings.idempotency_ttl_s)
+    lease_s = service.settings.job_stalled_s
+    state = await anyio.to_thread.run_sync(store.begin_key, stored, print_, service.settings.idempotency_ttl_s,
+                                           lease_s)
     if state.outcome == "mismatch":
         raise InvalidRequest("idempotency_key_reused", "this Idempotency-Key was used with another request body",
                              "Idempotency-Key")
@@ -52,6 +60,7 @@ async def idempotent(service: Service, scope: str, key: str | None, fingerprint:
     if state.outcome == "replay":
         kept = state.response
         return _response(state.status, kept["body"], {**kept["headers"], "Idempotent-Replayed": "true"})
+    renewer = asyncio.create_task(_renew(store, stored, lease_s))
     try:
         status, body, headers = await answer()
     except ServiceError as exc:
@@ -65,5 +74,19 @@ async def idempotent(service: Service, scope: str, key: str | None, fingerprint:
     except BaseException:
         await anyio.to_thread.run_sync(store.drop_key, stored)
         raise
+    finally:
+        renewer.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await renewer
     await anyio.to_thread.run_sync(store.finish_key, stored, status, {"body": body, "headers": headers})
     return _response(status, body, headers)
+
+
+async def _renew(store, key: str, lease_s: float) -> None:
+    """Renew a pending key's lease while its request is served."""
+    while True:
+        await asyncio.sleep(lease_s / 3)
+        try:
+            await anyio.to_thread.run_sync(store.renew_key, key, lease_s)
+        except Exception:  # the store may be briefly away: the lease still has time
+            pass

@@ -294,22 +294,29 @@ class JobProgress(BaseModel):
 
 class WebhookState(BaseModel):
     url: str
+    id: str | None = Field(None, description="The webhook-id every attempt carries")
     attempts: int
     delivered: bool
+    given_up: bool = Field(False, description="No more attempts will be made")
     last_status: int | None = Field(description="HTTP status of the last answer, null if none came")
-    last_error: str | None
+    last_error: str | None = Field(description="Why the last attempt failed: the kind of transport error, or why "
+                                   "the destination was refused; never the receiver's answer")
+
+
+JobStatus = Literal["queued", "waiting", "running", "succeeded", "failed", "cancelled"]
 
 
 class JobAccepted(BaseModel):
     id: str
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    status: JobStatus
 
 
 class PlanJob(BaseModel):
     """A plan job: its state, its best plan so far (while running) or final plan, its error."""
 
     id: str
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    status: JobStatus = Field(description="queued; waiting (a worker holds it, for a planning thread); running; "
+                              "then succeeded, failed or cancelled")
     created: str = Field(description="ISO 8601, UTC")
     started: str | None
     finished: str | None

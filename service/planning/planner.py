@@ -118,6 +118,18 @@ class Planner:
         self.settings = settings
         self.models = models
 
+    def check(self, request: PlanRequest) -> None:
+        """Refuse now (ServiceError) what :meth:`plan` would refuse before searching: the
+        limits, the model, and everything building the problem checks."""
+        check_limits(self.settings, request)
+        if request.solver.heuristic == "neural":
+            if self.models is None:
+                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
+            self.models.get(request.solver.model_version)
+        problem = build_problem(request)
+        if request.agvs is not None:
+            fleet.fleet_data(problem, request)
+
     def plan(
         self,
         request: PlanRequest,

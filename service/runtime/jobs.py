@@ -1,38 +1,58 @@
 """Plan jobs: submitted, run on the planning pool like any plan, watched, cancelled, notified.
 
-A job is minted (its id) when it is accepted and lives in the job store. A queue hands
-jobs to workers: with SQLite a local queue in this process; with PostgreSQL a
-procrastinate queue shared by every replica (:mod:`service.runtime.pgqueue`). A worker
-waits for a free planning place under the same admission as synchronous plans, then
-plans; every ``job_progress_s`` the job's best plan so far, its progress and an event
-are stored, and a cancel request (set by any replica) is picked up. When the job ends its
-callback, if any, receives it as a signed webhook.
+A job is checked as ``POST /v1/plans`` checks a plan, then stored ``queued``; a queue
+(:mod:`service.runtime.queues`) hands it to a worker, which takes it under a lease
+(``waiting``: it waits for a free planning place under the same admission as synchronous
+plans), plans it (``running``), and ends it. Every write of the worker is fenced by its
+lease (:mod:`service.runtime.jobstore`), which its heartbeat renews; every
+``job_progress_s`` the job's best plan so far, its progress and an event are stored, and
+a cancel request (set by any replica) is picked up. A job whose worker died is taken up
+by another replica once its lease runs out (PostgreSQL), or by the next start (SQLite);
+cancelled then, it ends at once. Its end carries its webhook (the outbox, delivered by
+:mod:`service.runtime.webhooks`).
 
 A job's time limit counts from the moment it starts planning, not from its submission.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
 import threading
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from datetime import datetime, timezone
-from typing import TYPE_CHECKING
 
-from service.domain.errors import InvalidRequest, NotFound, ServiceError
+from service.config import Settings
+from service.domain.errors import InvalidRequest, NotFound, Overloaded, ServiceError, TooLarge
 from service.domain.schemas import PlanJob, PlanJobRequest, PlanRequest
 from service.planning.estimate import estimate
-from service.planning.planner import Progress, check_estimate, check_limits, time_limit_ms
-from service.runtime.jobstore import FINISHED, JobStore
+from service.planning.planner import Planner, Progress, check_estimate, time_limit_ms
+from service.runtime.admission import Admission
+from service.runtime.destinations import Destinations, RefusedDestination
+from service.runtime.jobstore import FINISHED, JobStore, Lease, Notice
+from service.runtime.metrics import Metrics
+from service.runtime.queues import open_queue
+from service.runtime.watchdog import Watchdog
 from service.runtime.webhooks import Deliverer, valid_secret
 
-if TYPE_CHECKING:
-    from service.runtime.service import Service
-
 log = logging.getLogger("service.jobs")
+
+
+@dataclass(frozen=True)
+class Executor:
+    """What jobs plan on, given by the service: its planner, pool, admission, metrics."""
+
+    settings: Settings
+    planner: Planner
+    pool: ThreadPoolExecutor
+    admission: Admission
+    metrics: Metrics
+    watchdog: Watchdog
 
 
 def _iso(t: float | None) -> str | None:
@@ -48,28 +68,47 @@ def view(job: dict) -> PlanJob:
     })
 
 
+class _Lost(Exception):
+    """This worker's lease on the job ran out and another holds it: write nothing more."""
+
+
 class Jobs:
     """Plan jobs of one replica over the shared store."""
 
-    def __init__(self, service: Service, store: JobStore):
-        self.service = service
+    def __init__(self, executor: Executor, store: JobStore):
+        self.x = executor
+        self.settings = s = executor.settings
         self.store = store
-        self.settings = service.settings
         self.worker = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-        self.deliverer = Deliverer(self.settings.webhook_max_seconds)
-        self._cancels: dict[str, threading.Event] = {}  # jobs planning in this process
+        self.destinations = Destinations(s.webhook_allow)
+        self.deliverer = Deliverer(store, self.destinations, self._secret, self.worker, s.webhook_max_seconds,
+                                   workers=s.webhook_workers, per_host=s.webhook_per_host)
+        self._cancels: dict[str, threading.Event] = {}  # jobs held by this process
         self._lock = threading.Lock()
-        if self.settings.job_store_url.startswith("sqlite:"):
-            self.queue = LocalQueue(self)
-        else:
-            from service.runtime.pgqueue import ProcrastinateQueue
-
-            self.queue = ProcrastinateQueue(self, self.settings.job_store_url)
+        self.queue = open_queue(s, store, self.worker, self.run, self._place_free)
+        self._purged = 0.0
 
     # ---------------------------------------------------------------- lifecycle
 
     def start(self) -> None:
+        if self.settings.job_store_url.startswith("sqlite:"):
+            self._recover()
+        self.deliverer.start()
         self.queue.start()
+
+    def _recover(self) -> None:
+        """A SQLite store has one replica, which holds its lock: every job held when it
+        starts was its predecessor's, which stopped. Back to the queue, or failed as
+        interrupted after ``job_attempts`` starts."""
+        again = failed = 0
+        for job_id, worker, attempts in self.store.held():
+            lease = Lease(job_id, worker, attempts)
+            if attempts >= self.settings.job_attempts:
+                failed += self._end(lease, "failed", error=self._interrupted(attempts, "the service stopped"))
+            else:
+                again += self.store.advance(lease, "queued")
+        if again or failed:
+            log.warning("after a restart: %d interrupted jobs queued again, %d failed as interrupted", again, failed)
 
     def stop(self, grace: float) -> None:
         """Stop taking jobs; wait up to ``grace`` s for those planning here."""
@@ -79,26 +118,45 @@ class Jobs:
 
     # ---------------------------------------------------------------- API
 
-    def submit(self, request: PlanJobRequest, job_id: str | None = None) -> dict:
-        """Store a new job and queue it; raises TooLarge / InvalidRequest before queueing."""
-        check_limits(self.settings, request)
-        check_estimate(self.settings, request)
-        callback = None
+    def check(self, request: PlanJobRequest) -> None:
+        """Everything ``POST /v1/plans`` would refuse, refused now (not when it runs)."""
+        s = self.settings
+        if len(request.model_dump_json(exclude={"callback"})) > s.max_job_bytes:
+            raise TooLarge("too_large", f"a job's request is stored; at most {s.max_job_bytes} bytes",
+                           "request")
+        check_estimate(s, request)
+        self.x.planner.check(request)
         if request.callback is not None:
-            secret = request.callback.secret or self.settings.webhook_secret
+            secret = request.callback.secret or s.webhook_secret
             if secret is None:
                 raise InvalidRequest("missing_secret", "a callback needs a secret, or the service's "
                                      "NAHACO_WEBHOOK_SECRET", "callback.secret")
             if not valid_secret(secret):
                 raise InvalidRequest("bad_secret", "a Standard Webhooks secret is whsec_ and the base64 of 16 "
                                      "to 64 bytes", "callback.secret")
+            try:
+                self.destinations.check_form(request.callback.url)
+            except RefusedDestination as exc:
+                raise InvalidRequest("forbidden_destination", str(exc), "callback.url") from None
+
+    def submit(self, request: PlanJobRequest, job_id: str | None = None) -> dict:
+        """Check, store and queue a new job; refuses (ServiceError) before storing."""
+        s = self.settings
+        self._purge()
+        active = self.store.count_active()
+        if active >= s.max_jobs:
+            raise Overloaded("too_many_jobs", f"{active} plan jobs are queued or running, the most this service "
+                             "keeps", retry_after=max(1, int(s.default_time_limit_ms / 1000)))
+        self.check(request)
+        callback = None
+        if request.callback is not None:
             callback = {"url": request.callback.url, "secret": request.callback.secret}
+        raw = request.model_dump(mode="json", exclude={"callback"})
         job = {
-            "id": job_id or uuid.uuid4().hex, "status": "queued", "created": time.time(),
-            "request": request.model_dump(mode="json", exclude={"callback"}), "callback": callback,
+            "id": job_id or uuid.uuid4().hex, "status": "queued", "created": time.time(), "request": raw,
+            "callback": callback, "size": len(json.dumps(raw)),
         }
         self.store.create(job)
-        self.store.add_event(job["id"], "status", {"status": "queued"})
         self.queue.enqueue(job["id"])
         return self.store.get(job["id"])
 
@@ -110,7 +168,8 @@ class Jobs:
 
     def cancel(self, job_id: str, wait: float = 1.5) -> dict:
         """Stop a job: a queued one never starts; a running one stops searching and keeps
-        its best plan. Waits up to ``wait`` s for it to finish; idempotent."""
+        its best plan; one whose worker died ends at once. Waits up to ``wait`` s for it to
+        end; idempotent."""
         job = self.get(job_id)
         if job["status"] in FINISHED:
             return job
@@ -120,82 +179,125 @@ class Jobs:
         if event is not None:
             event.set()
         deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
+        while True:
+            # Queued, or held by a worker whose lease ran out: nobody else will end it.
+            if self._end_unheld(job_id):
+                break
             job = self.get(job_id)
-            if job["status"] in FINISHED:
-                return job
-            if job["status"] == "queued" and self._finish_queued_cancel(job_id):
-                return self.get(job_id)
+            if job["status"] in FINISHED or time.monotonic() >= deadline:
+                break
             time.sleep(0.05)
         return self.get(job_id)
 
-    def _finish_queued_cancel(self, job_id: str) -> bool:
-        """A cancelled job still in the queue ends here (whoever claims it later skips it)."""
-        job = self.store.get(job_id)
-        if job is None or job["status"] != "queued":
-            return False
-        self.store.update(job_id, status="cancelled", finished=time.time())
-        self._ended(job_id)
-        return True
+    def _end_unheld(self, job_id: str) -> bool:
+        notice = self._notice
+        if self.store.end(job_id, "cancelled", {}, notice=notice):
+            self._ended("cancelled")
+            return True
+        if self.store.end(job_id, "cancelled", {}, expired_only=True, notice=notice):
+            log.warning("plan job %s cancelled while its worker was gone", job_id)
+            self._ended("cancelled")
+            return True
+        return False
 
     # ---------------------------------------------------------------- running
 
-    def run(self, job_id: str, claimed: bool = False) -> None:
-        """Plan one job to its end (blocking; on a queue worker's thread)."""
-        job = self.store.get(job_id)
-        if job is None or job["status"] in FINISHED:
-            return
-        if job["cancel_requested"]:
-            self._finish_queued_cancel(job_id)
-            return
-        if not claimed:
-            if job["status"] == "running" and job["attempts"] >= self.settings.job_attempts:
-                # Taken over from workers that died with it, too often: say so, do not loop.
-                self.store.update(job_id, status="failed", finished=time.time(), error={
-                    "code": "interrupted", "message": f"its worker died while planning, {job['attempts']} times",
-                    "field": None})
-                self._ended(job_id)
+    def run(self, job_id: str, lease: Lease | None = None) -> None:
+        """Plan one job to its end (blocking; on a queue's thread). Without a ``lease``
+        (procrastinate), take the job first: a job another worker holds under a live
+        lease is waited for, so that it is planned again if that worker has died."""
+        while lease is None:
+            lease = self.store.take(job_id, self.worker, self.settings.job_stalled_s)
+            if lease is not None:
+                break
+            job = self.store.get(job_id)
+            if job is None or job["status"] in FINISHED:
                 return
-            self.store.update(job_id, status="running", started=time.time(), worker=self.worker,
-                              attempts=job["attempts"] + 1)
-        self.store.add_event(job_id, "status", {"status": "running", "worker": self.worker})
+            if job["status"] == "queued" and job["cancel_requested"]:
+                self._end_unheld(job_id)
+                return
+            time.sleep(0.5)
+        try:
+            self._run_held(lease)
+        except _Lost:
+            log.warning("plan job %s: this worker's lease ran out and another took the job; its results here "
+                        "are dropped", job_id)
+
+    def _run_held(self, lease: Lease) -> None:
+        job = self.store.get(lease.job_id)
+        assert job is not None
+        if job["cancel_requested"]:
+            self._end(lease, "cancelled")
+            return
+        if lease.attempt > self.settings.job_attempts:
+            # Taken over from workers that died with it, too often: say so, do not loop.
+            self._end(lease, "failed", error=self._interrupted(lease.attempt - 1, "its worker died"))
+            return
         request = PlanRequest.model_validate(job["request"])
-        cancel = threading.Event()
+        cancel, lost = threading.Event(), threading.Event()
         with self._lock:
-            self._cancels[job_id] = cancel
-        watcher = threading.Thread(target=self._watch_cancel, args=(job_id, cancel), daemon=True,
-                                   name=f"cancel-{job_id[:8]}")
-        watcher.start()
+            self._cancels[lease.job_id] = cancel
+        beat = threading.Thread(target=self._heartbeat, args=(lease, cancel, lost), daemon=True,
+                                name=f"lease-{lease.job_id[:8]}")
+        beat.start()
         ticket = None
         try:
             ticket = self._planning_place(request, cancel)
             if ticket is None:  # cancelled, or shutting down, before a place was free
-                self._end_unstarted(job_id, cancel)
+                if cancel.is_set() and not lost.is_set():
+                    self._end(lease, "cancelled")
+                elif not lost.is_set():  # back to the queue, for this replica's successor or another
+                    self.store.advance(lease, "queued")
                 return
-            future = self.service.pool.submit(
-                self._plan, request, job_id, ticket, cancel)
-            response = future.result()
-            status = "cancelled" if cancel.is_set() else "succeeded"
-            self.store.update(job_id, status=status, finished=time.time(), result=response.model_dump(mode="json"),
-                              progress={"elapsed_ms": response.solver.elapsed_ms,
-                                        "iterations": response.solver.iterations, "best_cost": response.totals.cost})
-        except ServiceError as exc:
-            self.store.update(job_id, status="failed", finished=time.time(), error=exc.body()["error"])
-        except Exception:
-            log.exception("plan job %s failed", job_id)
-            self.store.update(job_id, status="failed", finished=time.time(), error={
-                "code": "internal_error", "message": "the service failed to plan this job", "field": None})
+            if not self.store.advance(lease, "running", self.settings.job_stalled_s, started=time.time()):
+                raise _Lost
+            try:
+                response = self.x.pool.submit(self._plan, request, lease, ticket, cancel, lost).result()
+            except ServiceError as exc:
+                self._end(lease, "failed", error=exc.body()["error"])
+                return
+            except _Lost:
+                raise
+            except Exception:
+                log.exception("plan job %s failed", lease.job_id)
+                self._end(lease, "failed", error={
+                    "code": "internal_error", "message": "the service failed to plan this job", "field": None})
+                return
+            if lost.is_set():
+                raise _Lost
+            self._end(lease, "cancelled" if cancel.is_set() else "succeeded",
+                      result=response.model_dump(mode="json"),
+                      progress={"elapsed_ms": response.solver.elapsed_ms, "iterations": response.solver.iterations,
+                                "best_cost": response.totals.cost})
         finally:
             if ticket is not None:
-                self.service.admission.release(ticket)
+                self.x.admission.release(ticket)
             with self._lock:
-                self._cancels.pop(job_id, None)
-            cancel.set()  # ends the watcher
-        self._ended(job_id)
+                self._cancels.pop(lease.job_id, None)
+            lost.set()  # ends the heartbeat
+            beat.join(timeout=5)
+
+    def _end(self, lease: Lease, status: str, **fields) -> bool:
+        if not self.store.end(lease.job_id, status, fields, lease=lease, notice=self._notice):
+            raise _Lost
+        self._ended(status)
+        return True
+
+    def _ended(self, status: str) -> None:
+        self.x.metrics.jobs.labels(status).inc()
+        self.deliverer.wake()
+
+    @staticmethod
+    def _interrupted(attempts: int, what: str) -> dict:
+        return {"code": "interrupted", "message": f"{what} while planning, {attempts} times", "field": None}
+
+    def _place_free(self) -> bool:
+        a = self.x.admission
+        return a.is_open and a.in_flight < a.workers
 
     def _planning_place(self, request: PlanRequest, cancel: threading.Event):
         """Wait for a free planning place (never queue behind plans: a job waits here)."""
-        admission = self.service.admission
+        admission = self.x.admission
         memory = estimate(request).memory_mb
         while not cancel.is_set():
             if admission.in_flight < admission.workers:
@@ -213,95 +315,71 @@ class Jobs:
             time.sleep(0.05)
         return None
 
-    def _plan(self, request: PlanRequest, job_id: str, ticket, cancel: threading.Event):
-        self.service.admission.start(ticket)
+    def _plan(self, request: PlanRequest, lease: Lease, ticket, cancel: threading.Event, lost: threading.Event):
+        self.x.admission.start(ticket)
         last = [0.0]
 
         def published(progress: Progress) -> None:
             now = time.monotonic()
-            if now - last[0] < self.settings.job_progress_s:
+            if now - last[0] < self.settings.job_progress_s or lost.is_set():
                 return
             last[0] = now
             figures = {"elapsed_ms": round(progress.elapsed_ms, 3), "iterations": progress.iterations,
                        "best_cost": progress.best_cost}
-            self.store.update(job_id, progress=figures, result=progress.best().model_dump(mode="json"))
-            self.store.add_event(job_id, "progress", figures)
+            if not self.store.heartbeat(lease, self.settings.job_stalled_s, progress=figures,
+                                        result=progress.best().model_dump(mode="json")):
+                lost.set()
+                cancel.set()
+                return
+            self.store.add_event(lease.job_id, "progress", figures)
 
         start = time.perf_counter()
         deadline = start + (time_limit_ms(self.settings, request) or self.settings.max_time_limit_ms) / 1000.0
-        with self.service.watchdog.watch(deadline, job_id):
-            return self.service.planner.plan(request, start=start, plan_id=job_id, cancel=cancel,
-                                             on_progress=published)
+        with self.x.watchdog.watch(deadline, lease.job_id):
+            return self.x.planner.plan(request, start=start, plan_id=lease.job_id, cancel=cancel,
+                                       on_progress=published)
 
-    def _watch_cancel(self, job_id: str, cancel: threading.Event) -> None:
-        """Pick up a cancel request set by any replica (the store is the only channel)."""
-        while not cancel.wait(0.25):
-            job = self.store.get(job_id)
-            if job is None or job["cancel_requested"]:
-                cancel.set()
+    def _heartbeat(self, lease: Lease, cancel: threading.Event, lost: threading.Event) -> None:
+        """Renew the lease every heartbeat interval, and pick up a cancel request set by
+        any replica (the store is the only channel). A renewal refused means another
+        worker has the job: stop searching, write nothing."""
+        s = self.settings
+        renewed = time.monotonic()
+        while not lost.wait(0.25):
+            try:
+                if time.monotonic() - renewed >= s.job_heartbeat_s:
+                    if not self.store.heartbeat(lease, s.job_stalled_s):
+                        lost.set()
+                        cancel.set()
+                        return
+                    renewed = time.monotonic()
+                job = self.store.get(lease.job_id)
+                if job is None or job["cancel_requested"]:
+                    cancel.set()
+            except Exception:  # the store may be briefly away: the lease still has time
+                log.exception("plan job %s: renewing its lease failed", lease.job_id)
 
-    def _end_unstarted(self, job_id: str, cancel: threading.Event) -> None:
-        job = self.store.get(job_id)
-        if job is not None and job["cancel_requested"]:
-            self.store.update(job_id, status="cancelled", finished=time.time())
-            self._ended(job_id)
-        else:  # shutting down: back to the queue, for this replica's successor or another
-            self.store.update(job_id, status="queued")
+    # ---------------------------------------------------------------- notices, retention
 
-    def _ended(self, job_id: str) -> None:
-        job = self.store.get(job_id)
-        self.store.add_event(job_id, "status", {"status": job["status"]})
-        self.service.metrics.jobs.labels(job["status"]).inc()
-        if job["callback"] is not None:
-            secret = job["callback"]["secret"] or self.settings.webhook_secret
-            self.deliverer.send(job["callback"]["url"], secret, f"plan_job.{job['status']}",
-                                view(job).model_dump(mode="json"),
-                                lambda state: self.store.update(job_id, webhook=state))
+    def _secret(self, job: dict) -> str | None:
+        callback = job.get("callback") or {}
+        return callback.get("secret") or self.settings.webhook_secret
 
+    @staticmethod
+    def _notice(job: dict) -> Notice | None:
+        if job["callback"] is None:
+            return None
+        kind = f"plan_job.{job['status']}"
+        payload = json.dumps({"type": kind, "timestamp": datetime.now(timezone.utc).isoformat(),
+                              "data": view(job).model_dump(mode="json")})
+        return Notice(job["callback"]["url"], kind, payload)
 
-class LocalQueue:
-    """One replica's queue over a SQLite store: claims queued jobs while a planning
-    thread is free and runs each on a thread of its own."""
-
-    def __init__(self, jobs: Jobs):
-        self.jobs = jobs
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._running: list[threading.Thread] = []
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> None:
-        again, failed = self.jobs.store.requeue_running(self.jobs.settings.job_attempts)
-        if again or failed:
-            log.warning("after a restart: %d interrupted jobs queued again, %d failed as interrupted",
-                        len(again), len(failed))
-        for job_id in failed:
-            self.jobs._ended(job_id)
-        self._thread = threading.Thread(target=self._loop, name="job-queue", daemon=True)
-        self._thread.start()
-
-    def enqueue(self, job_id: str) -> None:
-        self._wake.set()
-
-    def _loop(self) -> None:
-        admission = self.jobs.service.admission
-        while not self._stop.is_set():
-            self._running = [t for t in self._running if t.is_alive()]
-            if len(self._running) < admission.workers and admission.is_open:
-                job = self.jobs.store.claim(self.jobs.worker)
-                if job is not None:
-                    t = threading.Thread(target=self.jobs.run, args=(job["id"], True), name=f"job-{job['id'][:8]}")
-                    t.start()
-                    self._running.append(t)
-                    continue
-            self._wake.wait(0.2)
-            self._wake.clear()
-
-    def stop(self, grace: float) -> None:
-        self._stop.set()
-        self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-        end = time.monotonic() + grace
-        for t in self._running:
-            t.join(timeout=max(0.0, end - time.monotonic()))
+    def _purge(self) -> None:
+        """Delete jobs that ended more than ``job_retention_s`` ago (at most once a minute)."""
+        now = time.time()
+        if now - self._purged < 60:
+            return
+        self._purged = now
+        removed = self.store.purge(now - self.settings.job_retention_s)
+        if removed:
+            log.info("deleted %d plan jobs that ended over %.0f s ago", removed, self.settings.job_retention_s)

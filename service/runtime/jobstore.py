@@ -1,27 +1,57 @@
-"""The durable job store: plan jobs, their event log, and idempotency keys.
+"""The durable job store: plan jobs and their state machine, the event log, the webhook
+outbox, and idempotency keys.
 
 One protocol, two backends chosen by ``NAHACO_JOB_STORE``: a SQLite file (stdlib
-``sqlite3`` in WAL mode; one replica) and PostgreSQL (``psycopg``; several replicas share
-it, and the PostgreSQL job queue lives in the same database). Both speak the same SQL,
-written once below with ``?`` placeholders; JSON travels as text.
+``sqlite3`` in WAL mode; one replica, which holds the file's lock) and PostgreSQL
+(``psycopg``; several replicas share it, and the PostgreSQL job queue lives in the same
+database). Both speak the same SQL, written once below with ``?`` placeholders; JSON
+travels as text.
+
+A job moves through :data:`TRANSITIONS` only, each move one conditional ``UPDATE``. A
+worker holds a job under a :class:`Lease` (its name and the attempt number): every write
+it makes is fenced by both, so a worker that lost the job (paused past its lease, then
+resumed) writes nothing, and it renews the lease with heartbeats while it plans. A job
+ends in one transaction with its last event and its webhook (the outbox): no end is seen
+without its notification, nor sent twice under one id.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
+
+Status = Literal["queued", "waiting", "running", "succeeded", "failed", "cancelled"]
+ACTIVE: tuple[Status, ...] = ("queued", "waiting", "running")
+FINISHED: tuple[Status, ...] = ("succeeded", "failed", "cancelled")
+# queued: accepted, in the queue. waiting: a worker holds it and waits for a planning
+# thread. running: planning. A held job goes back to the queue when its replica stops
+# before it ends.
+TRANSITIONS: dict[Status, tuple[Status, ...]] = {
+    "queued": ("waiting", "cancelled", "failed"),
+    "waiting": ("running", "queued", "waiting", "cancelled", "failed"),
+    "running": ("succeeded", "failed", "cancelled", "queued", "waiting"),
+}
+
+
+def sources(to: Status) -> tuple[Status, ...]:
+    """The states a job may move to ``to`` from."""
+    return tuple(s for s, targets in TRANSITIONS.items() if to in targets)
+
 
 JOB_FIELDS = ("id", "status", "created", "started", "finished", "request", "callback", "progress", "result",
-              "error", "webhook", "cancel_requested", "attempts", "worker")
+              "error", "webhook", "cancel_requested", "attempts", "worker", "lease_until", "tenant", "size")
 _JSON_FIELDS = {"request", "callback", "progress", "result", "error", "webhook"}
-FINISHED = ("succeeded", "failed", "cancelled")
+_OUTBOX_FIELDS = ("id", "job_id", "msg_id", "event_type", "url", "payload", "created", "next_at", "attempts",
+                  "state", "lease_until", "lease_owner")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS nahaco_jobs (
@@ -58,7 +88,27 @@ CREATE TABLE IF NOT EXISTS nahaco_idempotency (
     created DOUBLE PRECISION NOT NULL,
     expires DOUBLE PRECISION NOT NULL
 );
+CREATE TABLE IF NOT EXISTS nahaco_webhooks (
+    id {serial} PRIMARY KEY,
+    job_id TEXT NOT NULL,
+    msg_id TEXT NOT NULL UNIQUE,
+    event_type TEXT NOT NULL,
+    url TEXT NOT NULL,
+    payload TEXT NOT NULL,
+    created DOUBLE PRECISION NOT NULL,
+    next_at DOUBLE PRECISION NOT NULL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    state TEXT NOT NULL DEFAULT 'pending',
+    lease_until DOUBLE PRECISION,
+    lease_owner TEXT
+);
+CREATE INDEX IF NOT EXISTS nahaco_webhooks_due ON nahaco_webhooks (state, next_at);
 """
+# Columns added after the first release: a store made by it gains them at start.
+_ADDED = {
+    "nahaco_jobs": {"lease_until": "DOUBLE PRECISION", "tenant": "TEXT", "size": "INTEGER NOT NULL DEFAULT 0"},
+    "nahaco_idempotency": {"lease_until": "DOUBLE PRECISION"},
+}
 
 
 @dataclass(frozen=True)
@@ -68,6 +118,15 @@ class Event:
     at: float
     kind: str
     data: dict
+
+
+@dataclass(frozen=True)
+class Lease:
+    """A worker's hold on a job: its writes are fenced by both."""
+
+    job_id: str
+    worker: str
+    attempt: int
 
 
 @dataclass(frozen=True)
@@ -81,18 +140,42 @@ class KeyState:
     response: dict | None = None
 
 
+@dataclass(frozen=True)
+class Notice:
+    """A webhook to send when a job ends: where, its event type, its body."""
+
+    url: str
+    event_type: str
+    payload: str
+
+
+class StoreLocked(RuntimeError):
+    """Another process holds the SQLite job store."""
+
+
 class JobStore(Protocol):
     def create(self, job: dict) -> None: ...
     def get(self, job_id: str) -> dict | None: ...
     def update(self, job_id: str, **fields: Any) -> None: ...
-    def claim(self, worker: str) -> dict | None: ...
-    def requeue_running(self, max_attempts: int) -> tuple[list[str], list[str]]: ...
+    def claim_next(self, worker: str, lease_s: float) -> Lease | None: ...
+    def take(self, job_id: str, worker: str, lease_s: float) -> Lease | None: ...
+    def advance(self, lease: Lease, to: Status, lease_s: float | None = None, **fields: Any) -> bool: ...
+    def heartbeat(self, lease: Lease, lease_s: float, **fields: Any) -> bool: ...
+    def end(self, job_id: str, to: Status, fields: dict, lease: Lease | None = None, expired_only: bool = False,
+            notice: Callable[[dict], Notice | None] | None = None) -> bool: ...
+    def held(self) -> list[tuple[str, str, int]]: ...
     def add_event(self, job_id: str, kind: str, data: dict) -> int: ...
     def events_after(self, job_id: str, after: int) -> list[Event]: ...
-    def begin_key(self, key: str, fingerprint: str, ttl: float) -> KeyState: ...
+    def begin_key(self, key: str, fingerprint: str, ttl: float, lease_s: float) -> KeyState: ...
+    def renew_key(self, key: str, lease_s: float) -> None: ...
     def finish_key(self, key: str, status: int, response: dict) -> None: ...
     def drop_key(self, key: str) -> None: ...
+    def due_deliveries(self, owner: str, lease_s: float, limit: int) -> list[dict]: ...
+    def lease_delivery(self, delivery_id: int, owner: str, lease_s: float) -> bool: ...
+    def record_delivery(self, delivery_id: int, owner: str, attempts: int, state: str, next_at: float) -> bool: ...
     def count(self, status: str | None = None) -> int: ...
+    def count_active(self) -> int: ...
+    def purge(self, finished_before: float) -> int: ...
     def close(self) -> None: ...
 
 
@@ -100,13 +183,12 @@ class SqlStore:
     """The store over a DB-API connection; subclasses open it and name the dialect."""
 
     placeholder = "?"
-    serial = "INTEGER"
-
-    def _conn(self):  # pragma: no cover - provided by the backends
-        raise NotImplementedError
 
     @contextmanager
-    def _tx(self) -> Iterator[Any]:
+    def _tx(self) -> Iterator[Any]:  # pragma: no cover - provided by the backends
+        raise NotImplementedError
+
+    def _columns(self, cur: Any, table: str) -> set[str]:  # pragma: no cover - provided by the backends
         raise NotImplementedError
 
     def _sql(self, text: str) -> str:
@@ -117,6 +199,13 @@ class SqlStore:
             cur.execute(self._sql(sql), args)
             return cur.fetchall() if cur.description else []
 
+    def _migrate(self, cur: Any) -> None:
+        for table, columns in _ADDED.items():
+            present = self._columns(cur, table)
+            for name, kind in columns.items():
+                if name not in present:
+                    cur.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
+
     @staticmethod
     def _decode(row: tuple) -> dict:
         job = dict(zip(JOB_FIELDS, row))
@@ -126,100 +215,234 @@ class SqlStore:
         job["cancel_requested"] = bool(job["cancel_requested"])
         return job
 
-    # ---------------------------------------------------------------- jobs
-
-    def create(self, job: dict) -> None:
-        values = tuple(json.dumps(job.get(k)) if k in _JSON_FIELDS and job.get(k) is not None else job.get(k)
-                       for k in JOB_FIELDS)
-        values = tuple(0 if k in ("cancel_requested", "attempts") and v is None else v
-                       for k, v in zip(JOB_FIELDS, values))
-        self._rows(f"INSERT INTO nahaco_jobs ({', '.join(JOB_FIELDS)}) VALUES ({', '.join('?' * len(JOB_FIELDS))})",
-                   values)
-
-    def get(self, job_id: str) -> dict | None:
-        rows = self._rows(f"SELECT {', '.join(JOB_FIELDS)} FROM nahaco_jobs WHERE id = ?", (job_id,))
-        return self._decode(rows[0]) if rows else None
-
-    def update(self, job_id: str, **fields: Any) -> None:
+    @staticmethod
+    def _encode(fields: dict) -> tuple[str, tuple]:
         unknown = set(fields) - set(JOB_FIELDS)
         if unknown:
             raise ValueError(f"no job fields {sorted(unknown)}")
         sets = ", ".join(f"{k} = ?" for k in fields)
         args = tuple(json.dumps(v) if k in _JSON_FIELDS and v is not None else
                      (int(v) if k == "cancel_requested" else v) for k, v in fields.items())
+        return sets, args
+
+    @staticmethod
+    def _in(states: tuple[str, ...]) -> str:
+        return "(" + ", ".join(f"'{s}'" for s in states) + ")"
+
+    # ---------------------------------------------------------------- jobs
+
+    def create(self, job: dict) -> None:
+        values = tuple(json.dumps(job.get(k)) if k in _JSON_FIELDS and job.get(k) is not None else job.get(k)
+                       for k in JOB_FIELDS)
+        values = tuple(0 if k in ("cancel_requested", "attempts", "size") and v is None else v
+                       for k, v in zip(JOB_FIELDS, values))
+        with self._tx() as cur:
+            cur.execute(self._sql(f"INSERT INTO nahaco_jobs ({', '.join(JOB_FIELDS)}) "
+                                  f"VALUES ({', '.join('?' * len(JOB_FIELDS))})"), values)
+            self._event(cur, job["id"], "status", {"status": job["status"]})
+
+    def get(self, job_id: str) -> dict | None:
+        rows = self._rows(f"SELECT {', '.join(JOB_FIELDS)} FROM nahaco_jobs WHERE id = ?", (job_id,))
+        return self._decode(rows[0]) if rows else None
+
+    def update(self, job_id: str, **fields: Any) -> None:
+        """Unfenced fields a job's owner is not the only writer of (cancel_requested,
+        webhook); never its status."""
+        if "status" in fields:
+            raise ValueError("a job's status changes by its transitions only")
+        sets, args = self._encode(fields)
         self._rows(f"UPDATE nahaco_jobs SET {sets} WHERE id = ?", (*args, job_id))
 
-    def claim(self, worker: str) -> dict | None:
-        """The oldest queued job, now running on ``worker`` (one replica's local queue)."""
+    def _hold(self, cur: Any, job_id: str, worker: str, lease_s: float, condition: str, args: tuple) -> Lease | None:
+        now = time.time()
+        cur.execute(self._sql(f"UPDATE nahaco_jobs SET status = 'waiting', worker = ?, attempts = attempts + 1, "
+                              f"lease_until = ? WHERE id = ? AND ({condition})"),
+                    (worker, now + lease_s, job_id, *args))
+        if cur.rowcount != 1:
+            return None
+        cur.execute(self._sql("SELECT attempts FROM nahaco_jobs WHERE id = ?"), (job_id,))
+        attempt = int(cur.fetchone()[0])
+        self._event(cur, job_id, "status", {"status": "waiting", "worker": worker, "attempt": attempt})
+        return Lease(job_id, worker, attempt)
+
+    def claim_next(self, worker: str, lease_s: float) -> Lease | None:
+        """The oldest queued job, now held by ``worker`` (one replica's local queue)."""
         with self._tx() as cur:
-            cur.execute(self._sql("SELECT id FROM nahaco_jobs WHERE status = 'queued' ORDER BY created LIMIT 1"))
+            cur.execute(self._sql("SELECT id FROM nahaco_jobs WHERE status = 'queued' AND cancel_requested = 0 "
+                                  "ORDER BY created LIMIT 1"))
             row = cur.fetchone()
             if row is None:
                 return None
-            cur.execute(self._sql("UPDATE nahaco_jobs SET status = 'running', started = ?, worker = ?, "
-                                  "attempts = attempts + 1 WHERE id = ? AND status = 'queued'"),
-                        (time.time(), worker, row[0]))
-            if cur.rowcount != 1:
-                return None
-        return self.get(row[0])
+            return self._hold(cur, row[0], worker, lease_s, "status = 'queued'", ())
 
-    def requeue_running(self, max_attempts: int) -> tuple[list[str], list[str]]:
-        """At start (one replica): jobs left running by a stopped process go back to the
-        queue, or fail as interrupted once they have had ``max_attempts``."""
-        rows = self._rows("SELECT id, attempts FROM nahaco_jobs WHERE status = 'running'")
-        again, failed = [], []
-        for job_id, attempts in rows:
-            if attempts >= max_attempts:
-                self.update(job_id, status="failed", finished=time.time(), error={
-                    "code": "interrupted", "message": f"the service stopped while planning, {attempts} times",
-                    "field": None})
-                failed.append(job_id)
-            else:
-                self.update(job_id, status="queued")
-                again.append(job_id)
-        return again, failed
+    def take(self, job_id: str, worker: str, lease_s: float) -> Lease | None:
+        """Hold one job: a queued one, or one whose holder's lease ran out (it died, or is
+        paused; it writes nothing more). None: it has ended or someone holds it."""
+        with self._tx() as cur:
+            return self._hold(cur, job_id, worker, lease_s,
+                              "status = 'queued' OR (status IN ('waiting', 'running') AND lease_until < ?)",
+                              (time.time(),))
+
+    def _fence(self, lease: Lease) -> tuple[str, tuple]:
+        return "id = ? AND worker = ? AND attempts = ?", (lease.job_id, lease.worker, lease.attempt)
+
+    def advance(self, lease: Lease, to: Status, lease_s: float | None = None, **fields: Any) -> bool:
+        """Move a held job to ``to`` (not an end: see :meth:`end`); False if the lease is lost."""
+        assert to not in FINISHED, "a job ends by end()"
+        if to == "queued":
+            fields = {**fields, "worker": None, "lease_until": None}
+        elif lease_s is not None:
+            fields = {**fields, "lease_until": time.time() + lease_s}
+        sets, args = self._encode({"status": to, **fields})
+        where, fence = self._fence(lease)
+        with self._tx() as cur:
+            cur.execute(self._sql(f"UPDATE nahaco_jobs SET {sets} WHERE {where} AND status IN {self._in(sources(to))}"),
+                        (*args, *fence))
+            if cur.rowcount != 1:
+                return False
+            data = {"status": to} if to != "running" else {"status": to, "worker": lease.worker}
+            self._event(cur, lease.job_id, "status", data)
+            return True
+
+    def heartbeat(self, lease: Lease, lease_s: float, **fields: Any) -> bool:
+        """Renew the lease (and write progress fields); False if the job is no longer ours."""
+        sets, args = self._encode({"lease_until": time.time() + lease_s, **fields})
+        where, fence = self._fence(lease)
+        with self._tx() as cur:
+            cur.execute(self._sql(f"UPDATE nahaco_jobs SET {sets} WHERE {where} AND status IN ('waiting', 'running')"),
+                        (*args, *fence))
+            return cur.rowcount == 1
+
+    def end(self, job_id: str, to: Status, fields: dict, lease: Lease | None = None, expired_only: bool = False,
+            notice: Callable[[dict], Notice | None] | None = None) -> bool:
+        """End a job: with ``lease``, fenced by it; without, only a queued job or (with
+        ``expired_only``) one whose holder's lease ran out. Its status event and its
+        webhook (``notice`` of the ended job) are written in the same transaction."""
+        assert to in FINISHED
+        sets, args = self._encode({"status": to, "finished": time.time(), "lease_until": None, **fields})
+        if lease is not None:
+            where, fence = self._fence(lease)
+            where += f" AND status IN {self._in(sources(to))}"
+        elif expired_only:
+            where, fence = "id = ? AND status IN ('waiting', 'running') AND lease_until < ?", (job_id, time.time())
+        else:
+            where, fence = "id = ? AND status = 'queued'", (job_id,)
+        with self._tx() as cur:
+            cur.execute(self._sql(f"UPDATE nahaco_jobs SET {sets} WHERE {where}"), (*args, *fence))
+            if cur.rowcount != 1:
+                return False
+            self._event(cur, job_id, "status", {"status": to})
+            if notice is not None:
+                cur.execute(self._sql(f"SELECT {', '.join(JOB_FIELDS)} FROM nahaco_jobs WHERE id = ?"), (job_id,))
+                note = notice(self._decode(cur.fetchone()))
+                if note is not None:
+                    now = time.time()
+                    cur.execute(self._sql("INSERT INTO nahaco_webhooks (job_id, msg_id, event_type, url, payload, "
+                                          "created, next_at) VALUES (?, ?, ?, ?, ?, ?, ?) "
+                                          "ON CONFLICT (msg_id) DO NOTHING"),
+                                (job_id, f"msg_{job_id}_{note.event_type}", note.event_type, note.url,
+                                 note.payload, now, now))
+            return True
+
+    def held(self) -> list[tuple[str, str, int]]:
+        """(id, worker, attempt) of every job a worker holds (waiting or running)."""
+        return [(r[0], r[1], int(r[2])) for r in
+                self._rows("SELECT id, worker, attempts FROM nahaco_jobs WHERE status IN ('waiting', 'running')")]
 
     def count(self, status: str | None = None) -> int:
         if status is None:
             return int(self._rows("SELECT COUNT(*) FROM nahaco_jobs")[0][0])
         return int(self._rows("SELECT COUNT(*) FROM nahaco_jobs WHERE status = ?", (status,))[0][0])
 
+    def count_active(self) -> int:
+        return int(self._rows(f"SELECT COUNT(*) FROM nahaco_jobs WHERE status IN {self._in(ACTIVE)}")[0][0])
+
+    def purge(self, finished_before: float) -> int:
+        """Delete jobs that ended before ``finished_before``, their events and webhooks
+        (those still being delivered stay, and keep their job)."""
+        with self._tx() as cur:
+            old = (f"SELECT id FROM nahaco_jobs WHERE status IN {self._in(FINISHED)} AND finished < ? "
+                   "AND id NOT IN (SELECT job_id FROM nahaco_webhooks WHERE state = 'pending')")
+            cur.execute(self._sql(f"DELETE FROM nahaco_job_events WHERE job_id IN ({old})"), (finished_before,))
+            cur.execute(self._sql(f"DELETE FROM nahaco_webhooks WHERE job_id IN ({old})"), (finished_before,))
+            cur.execute(self._sql(f"DELETE FROM nahaco_jobs WHERE id IN ({old})"), (finished_before,))
+            return int(cur.rowcount)
+
     # ---------------------------------------------------------------- events
+
+    def _event(self, cur: Any, job_id: str, kind: str, data: dict) -> int:
+        cur.execute(self._sql("INSERT INTO nahaco_job_events (job_id, at, kind, data) VALUES (?, ?, ?, ?) "
+                              "RETURNING id"), (job_id, time.time(), kind, json.dumps(data)))
+        return int(cur.fetchone()[0])
 
     def add_event(self, job_id: str, kind: str, data: dict) -> int:
         with self._tx() as cur:
-            cur.execute(self._sql("INSERT INTO nahaco_job_events (job_id, at, kind, data) VALUES (?, ?, ?, ?) "
-                                  "RETURNING id"), (job_id, time.time(), kind, json.dumps(data)))
-            return int(cur.fetchone()[0])
+            return self._event(cur, job_id, kind, data)
 
     def events_after(self, job_id: str, after: int) -> list[Event]:
         rows = self._rows("SELECT id, job_id, at, kind, data FROM nahaco_job_events WHERE job_id = ? AND id > ? "
                           "ORDER BY id", (job_id, after))
         return [Event(int(r[0]), r[1], float(r[2]), r[3], json.loads(r[4])) for r in rows]
 
+    # ---------------------------------------------------------------- webhook outbox
+
+    def due_deliveries(self, owner: str, lease_s: float, limit: int) -> list[dict]:
+        """Webhooks due now and held by no live lease, oldest first (not yet leased)."""
+        now = time.time()
+        rows = self._rows(f"SELECT {', '.join(_OUTBOX_FIELDS)} FROM nahaco_webhooks WHERE state = 'pending' "
+                          "AND next_at <= ? AND (lease_until IS NULL OR lease_until < ?) ORDER BY next_at LIMIT ?",
+                          (now, now, limit))
+        return [dict(zip(_OUTBOX_FIELDS, r)) for r in rows]
+
+    def lease_delivery(self, delivery_id: int, owner: str, lease_s: float) -> bool:
+        now = time.time()
+        with self._tx() as cur:
+            cur.execute(self._sql("UPDATE nahaco_webhooks SET lease_until = ?, lease_owner = ? WHERE id = ? "
+                                  "AND state = 'pending' AND (lease_until IS NULL OR lease_until < ?)"),
+                        (now + lease_s, owner, delivery_id, now))
+            return cur.rowcount == 1
+
+    def record_delivery(self, delivery_id: int, owner: str, attempts: int, state: str, next_at: float) -> bool:
+        with self._tx() as cur:
+            cur.execute(self._sql("UPDATE nahaco_webhooks SET attempts = ?, state = ?, next_at = ?, lease_until = NULL, "
+                                  "lease_owner = NULL WHERE id = ? AND lease_owner = ?"),
+                        (attempts, state, next_at, delivery_id, owner))
+            return cur.rowcount == 1
+
     # ---------------------------------------------------------------- idempotency keys
 
-    def begin_key(self, key: str, fingerprint: str, ttl: float) -> KeyState:
+    def begin_key(self, key: str, fingerprint: str, ttl: float, lease_s: float) -> KeyState:
+        """Claim ``key`` for a request; a pending claim whose lease ran out (its server
+        died serving it) is taken over by the same request."""
         now = time.time()
         with self._tx() as cur:
             cur.execute(self._sql("DELETE FROM nahaco_idempotency WHERE expires < ?"), (now,))
-            cur.execute(self._sql("INSERT INTO nahaco_idempotency (key, fingerprint, state, created, expires) "
-                                  "VALUES (?, ?, 'pending', ?, ?) ON CONFLICT (key) DO NOTHING"),
-                        (key, fingerprint, now, now + ttl))
+            cur.execute(self._sql("INSERT INTO nahaco_idempotency (key, fingerprint, state, created, expires, "
+                                  "lease_until) VALUES (?, ?, 'pending', ?, ?, ?) ON CONFLICT (key) DO NOTHING"),
+                        (key, fingerprint, now, now + ttl, now + lease_s))
             if cur.rowcount == 1:
                 return KeyState("new")
-            cur.execute(self._sql("SELECT fingerprint, state, status, response FROM nahaco_idempotency WHERE key = ?"),
-                        (key,))
-            fp, state, status, response = cur.fetchone()
-        if fp != fingerprint:
-            return KeyState("mismatch")
-        if state == "pending":
-            return KeyState("pending")
+            cur.execute(self._sql("SELECT fingerprint, state, status, response, lease_until FROM nahaco_idempotency "
+                                  "WHERE key = ?"), (key,))
+            fp, state, status, response, lease_until = cur.fetchone()
+            if fp != fingerprint:
+                return KeyState("mismatch")
+            if state == "pending":
+                if lease_until is not None and lease_until < now:
+                    cur.execute(self._sql("UPDATE nahaco_idempotency SET lease_until = ? WHERE key = ? "
+                                          "AND state = 'pending' AND lease_until < ?"), (now + lease_s, key, now))
+                    if cur.rowcount == 1:
+                        return KeyState("new")
+                return KeyState("pending")
         return KeyState("replay", int(status), json.loads(response))
 
+    def renew_key(self, key: str, lease_s: float) -> None:
+        self._rows("UPDATE nahaco_idempotency SET lease_until = ? WHERE key = ? AND state = 'pending'",
+                   (time.time() + lease_s, key))
+
     def finish_key(self, key: str, status: int, response: dict) -> None:
-        self._rows("UPDATE nahaco_idempotency SET state = 'done', status = ?, response = ? WHERE key = ?",
-                   (status, json.dumps(response), key))
+        self._rows("UPDATE nahaco_idempotency SET state = 'done', status = ?, response = ?, lease_until = NULL "
+                   "WHERE key = ?", (status, json.dumps(response), key))
 
     def drop_key(self, key: str) -> None:
         self._rows("DELETE FROM nahaco_idempotency WHERE key = ?", (key,))
@@ -227,24 +450,39 @@ class SqlStore:
 
 class SqliteJobStore(SqlStore):
     """A SQLite file in WAL mode: readers never wait for the writer; one connection per
-    thread (sqlite3 connections do not cross threads)."""
+    thread (sqlite3 connections do not cross threads). One process holds the file: a
+    second replica on it would take the first's jobs for its own predecessor's."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lockfile = os.open(f"{self.path}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(self._lockfile, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self._lockfile)
+            raise StoreLocked(f"another process holds the job store {self.path}: a SQLite store serves one "
+                              "replica (several share a PostgreSQL one)") from None
         self._local = threading.local()
+        self._conns: list[sqlite3.Connection] = []
         self._lock = threading.Lock()  # one writer at a time within the process
         conn = self._conn()
         conn.execute("PRAGMA journal_mode=WAL")
         conn.executescript(_SCHEMA.format(serial="INTEGER"))
-        conn.commit()
+        with self._tx() as cur:
+            self._migrate(cur)
+
+    def _columns(self, cur: Any, table: str) -> set[str]:
+        cur.execute(f"PRAGMA table_info({table})")
+        return {r[1] for r in cur.fetchall()}
 
     def _conn(self) -> sqlite3.Connection:
         conn = getattr(self._local, "conn", None)
         if conn is None:
-            conn = sqlite3.connect(self.path, timeout=30, isolation_level=None)
+            conn = sqlite3.connect(self.path, timeout=30, isolation_level=None, check_same_thread=False)
             conn.execute("PRAGMA synchronous=NORMAL")
             self._local.conn = conn
+            self._conns.append(conn)
         return conn
 
     @contextmanager
@@ -263,10 +501,14 @@ class SqliteJobStore(SqlStore):
                 cur.close()
 
     def close(self) -> None:
-        conn = getattr(self._local, "conn", None)
-        if conn is not None:
-            conn.close()
-            self._local.conn = None
+        with self._lock:
+            for conn in self._conns:
+                conn.close()
+            self._conns.clear()
+            self._local = threading.local()
+            if self._lockfile >= 0:
+                os.close(self._lockfile)  # releases the lock
+                self._lockfile = -1
 
 
 class PostgresJobStore(SqlStore):
@@ -282,6 +524,11 @@ class PostgresJobStore(SqlStore):
         with self._tx() as cur:
             cur.execute("SELECT pg_advisory_xact_lock(727272)")  # replicas starting at once
             cur.execute(_SCHEMA.format(serial="BIGSERIAL"))
+            self._migrate(cur)
+
+    def _columns(self, cur: Any, table: str) -> set[str]:
+        cur.execute("SELECT column_name FROM information_schema.columns WHERE table_name = %s", (table,))
+        return {r[0] for r in cur.fetchall()}
 
     @contextmanager
     def _tx(self) -> Iterator[Any]:

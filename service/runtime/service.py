@@ -16,7 +16,7 @@ from service.domain.schemas import PlanRequest, PlanResponse
 from service.planning.planner import Planner, check_estimate, check_limits, deadline_of
 from service.runtime import warmup
 from service.runtime.admission import Admission, Ticket
-from service.runtime.jobs import Jobs
+from service.runtime.jobs import Executor, Jobs
 from service.runtime.jobstore import open_store
 from service.runtime.metrics import Metrics
 from service.runtime.watchdog import Watchdog
@@ -68,7 +68,8 @@ class Service:
             self._stopped = False
         self.store.reload()
         self._publish_model()
-        self.jobs = Jobs(self, open_store(self.settings.job_store_url))
+        executor = Executor(self.settings, self.planner, self.pool, self.admission, self.metrics, self.watchdog)
+        self.jobs = Jobs(executor, open_store(self.settings.job_store_url))
         self.jobs.start()
         # Everything alive now (modules, torch, the model) lives as long as the process:
         # moving it out of the collector's reach keeps full collections, which a plan's

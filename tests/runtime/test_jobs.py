@@ -24,6 +24,8 @@ SECRET = "whsec_" + base64.b64encode(b"0123456789abcdef0123456789abcdef").decode
 
 
 def _settings(tmp_path, **kw) -> Settings:
+    """Webhooks may reach this machine's receivers (loopback), and nothing else private."""
+    kw.setdefault("webhook_allow", "127.0.0.1/32")
     return Settings(model_store=tmp_path / "store", warmup=False, data_dir=tmp_path / "data",
                     job_progress_s=0.1, **kw)
 
@@ -207,7 +209,8 @@ def test_events_stream_and_resume(jobs_client):
     text = jobs_client.get(f"/v1/plan-jobs/{job_id}/events").text
     events = [dict(line.split(": ", 1) for line in block.splitlines()) for block in text.strip().split("\n\n")]
     kinds = [(e["event"], json.loads(e["data"]).get("status")) for e in events]
-    assert kinds[0] == ("status", "queued") and kinds[1] == ("status", "running") and kinds[-1] == ("status", "succeeded")
+    assert kinds[:3] == [("status", "queued"), ("status", "waiting"), ("status", "running")]
+    assert kinds[-1] == ("status", "succeeded")
     assert any(k == "progress" for k, _ in kinds)
     ids = [int(e["id"]) for e in events]
     assert ids == sorted(ids)
