@@ -106,9 +106,12 @@ class Destinations:
         scheme, host, port = self._parts(url)
         self.check_form(url)
         try:
-            addresses = [ipaddress.ip_address(a.split("%")[0]) for a in self.resolve(host, port)]
-        except (OSError, UnicodeError, ValueError) as exc:
-            raise RefusedDestination(f"the callback host {host!r} does not resolve") from exc
+            addresses = [ipaddress.ip_address(host)]  # a literal: checked by check_form
+        except ValueError:
+            try:
+                addresses = [ipaddress.ip_address(a.split("%")[0]) for a in self.resolve(host, port)]
+            except (OSError, UnicodeError, ValueError) as exc:
+                raise RefusedDestination(f"the callback host {host!r} does not resolve") from exc
         if not addresses:
             raise RefusedDestination(f"the callback host {host!r} does not resolve")
         if host not in self.hosts:

@@ -28,7 +28,8 @@ class Replica(ServerProcess):
     def __init__(self, url: str, tmp, name: str):
         super().__init__({"NAHACO_JOB_STORE": url, "NAHACO_WARMUP": "false",
                           "NAHACO_MODEL_STORE": str(tmp / "no-models"), "NAHACO_JOB_HEARTBEAT_S": "0.5",
-                          "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2"},
+                          "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2",
+                          "NAHACO_WEBHOOK_ALLOW": "127.0.0.1/32"},
                          log=tmp / f"{name}.log", ready_within=90)
 
     def get(self, job_id: str) -> dict:
@@ -100,3 +101,38 @@ def test_a_job_whose_worker_died_is_finished_by_the_other(replicas, database):
     assert done["status"] == "succeeded" and done["result"] is not None
     worker_after, attempts_after = _runs(database, job_id)
     assert f"-{survivor.proc.pid}-" in worker_after and attempts_after == attempts + 1
+
+
+def test_a_paused_worker_that_resumes_writes_nothing(replicas, database):
+    """The replica planning a job is paused (SIGSTOP) past its lease; the other takes the
+    job up and ends it; the paused one, resumed, finds its lease gone: the job keeps the
+    survivor's result, and its webhook went out once."""
+    from tests.runtime.test_jobs import SECRET
+    from tests.runtime.test_jobs_reliability import Receiver
+
+    receiver = Receiver()
+    a, b = replicas
+    try:
+        body = _slow(4000)
+        body["callback"] = {"url": receiver.url, "secret": SECRET}
+        job_id = httpx.post(f"{a.base}/v1/plan-jobs", json=body, timeout=10).json()["id"]
+        assert a.wait(job_id, lambda j: j["progress"] is not None)["status"] == "running"
+        worker, attempts = _runs(database, job_id)
+        runner = next(r for r in replicas if f"-{r.proc.pid}-" in worker)
+        survivor = b if runner is a else a
+        runner.proc.send_signal(signal.SIGSTOP)
+        try:
+            done = survivor.wait(job_id, lambda j: j["status"] in ("succeeded", "failed"), seconds=60)
+        finally:
+            runner.proc.send_signal(signal.SIGCONT)
+        assert done["status"] == "succeeded"
+        time.sleep(3.0)  # the resumed runner's plan ends past its deadline, and finds its lease gone
+        after = survivor.get(job_id)
+        assert after["result"] == done["result"] and after["finished"] == done["finished"]
+        worker_after, attempts_after = _runs(database, job_id)
+        assert f"-{survivor.proc.pid}-" in worker_after and attempts_after == attempts + 1
+        survivor.wait(job_id, lambda j: (j["webhook"] or {}).get("delivered"), seconds=20)
+        ids = [headers["webhook-id"] for _, headers, _ in receiver.calls]
+        assert ids == [f"msg_{job_id}_plan_job.succeeded"]
+    finally:
+        receiver.close()

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 
 import anyio
 from fastapi import APIRouter, Header, Request, Response
@@ -12,7 +13,7 @@ from service.api.deps import ServiceDep
 from service.api.errors import responses
 from service.api.idempotency import idempotent
 from service.api.routes.plans import IdempotencyKey
-from service.domain.errors import NotFound
+from service.domain.errors import InvalidRequest, NotFound
 from service.domain.schemas import JobAccepted, PlanJob, PlanJobRequest, PlanRequest, PlanResponse
 from service.planning.view import render
 from service.runtime.jobs import view
@@ -70,6 +71,21 @@ async def plan_job_view(job_id: str, service: ServiceDep) -> Response:
     return Response(svg, media_type="image/svg+xml")
 
 
+# Event ids are the store's serial numbers: 64-bit at most.
+_EVENT_ID = re.compile(r"[0-9]{1,18}")
+
+
+def _last_event_id(value: str | None) -> int:
+    """The id to resume after; absent or empty: from the start. Anything but up to 18
+    ASCII digits is refused (str.isdigit accepts '²', which int() does not)."""
+    if value is None or value == "":
+        return 0
+    if not _EVENT_ID.fullmatch(value):
+        raise InvalidRequest("bad_last_event_id", "Last-Event-ID is an event id: up to 18 digits 0-9",
+                             "Last-Event-ID")
+    return int(value)
+
+
 @router.get("/{job_id}/events", response_class=StreamingResponse,
             responses={200: {"description": "Server-sent events: `status` and `progress`, each with its `id`; "
                              "resume with Last-Event-ID", "content": {"text/event-stream": {}}},
@@ -78,8 +94,8 @@ async def plan_job_events(job_id: str, service: ServiceDep,
                           last_event_id: str | None = Header(None, alias="Last-Event-ID")) -> StreamingResponse:
     """Progress of the job as server-sent events, until it ends."""
     jobs = service.jobs
+    after = _last_event_id(last_event_id)
     await anyio.to_thread.run_sync(jobs.get, job_id)  # 404 before the stream starts
-    after = int(last_event_id) if last_event_id and last_event_id.isdigit() else 0
 
     async def stream():
         nonlocal after
