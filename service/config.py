@@ -78,6 +78,8 @@ class Settings(BaseSettings):
     job_retention_s: float = Field(7 * 86_400.0, gt=0, description="Finished jobs and their events are deleted "
                                    "this long after they end (7 days)")
     webhook_secret: str | None = Field(None, description="Standard Webhooks secret for callbacks without their own")
+    secrets_key: str | None = Field(None, description="Fernet key sealing callbacks' own secrets in the job store "
+                                    "(required with PostgreSQL; SQLite makes a key file beside its database)")
     webhook_max_seconds: float = Field(60.0, gt=0, description="How long a webhook is retried")
     webhook_allow: str | None = Field(None, description="Comma-separated hosts and CIDR networks callbacks may "
                                       "reach besides public addresses (e.g. 10.1.0.0/16,hooks.internal)")

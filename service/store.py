@@ -3,12 +3,15 @@
 Layout (Triton's rules for versions): ``<root>/<name>/<version>/{model.pt,
 manifest.json}``, where a version folder is a positive integer without leading
 zeros; anything else is skipped with a warning. A TorchScript file is code, so its
-sha256 is checked against the manifest before ``torch.jit.load`` ever reads it.
+sha256 is checked against the manifest before ``torch.jit.load`` reads it, on the very
+bytes it then loads (read once: a file swapped between the check and the load changes
+nothing), and only files inside the store are read (a link out of it is refused).
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import threading
@@ -84,11 +87,19 @@ class RefusedModel(BaseModel):
     reason: str
 
 
-def _load_version(folder: Path, name: str, version: int) -> LoadedModel:
+def _inside(root: Path, path: Path) -> None:
+    """Refuse a path that resolves outside the store (a symbolic link out of it)."""
+    if not path.resolve().is_relative_to(root.resolve()):
+        raise ValueError(f"{path.name} resolves outside the store ({path.resolve()})")
+
+
+def _load_version(root: Path, folder: Path, name: str, version: int) -> LoadedModel:
     """Validate and load one version folder; raises ValueError saying why not."""
     manifest_path, model_path = folder / "manifest.json", folder / "model.pt"
     if not manifest_path.is_file() or not model_path.is_file():
         raise ValueError("needs both manifest.json and model.pt")
+    _inside(root, manifest_path)
+    _inside(root, model_path)
     try:
         manifest = Manifest.model_validate(json.loads(manifest_path.read_text()))
     except (json.JSONDecodeError, ValidationError) as exc:
@@ -99,11 +110,12 @@ def _load_version(folder: Path, name: str, version: int) -> LoadedModel:
         raise ValueError(
             f"feature spec version {manifest.features.version}, this service builds {feats.FEATURE_VERSION}"
         )
-    digest = sha256_of(model_path)
+    data = model_path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
     if digest != manifest.sha256:
         raise ValueError(f"checksum mismatch: model.pt is {digest[:12]}..., manifest says {manifest.sha256[:12]}...")
     try:
-        module = torchscript.load(model_path)
+        module = torchscript.load(io.BytesIO(data))
     except Exception as exc:  # a corrupt file: torch raises many kinds
         raise ValueError(f"torch.jit.load failed: {exc}".splitlines()[0]) from exc
     return LoadedModel(ModelRef(name=name, version=version, sha256=digest), manifest, module)
@@ -144,10 +156,11 @@ class ModelStore:
             for name, version, folder in found:
                 old = self._models.get((name, version))
                 try:
+                    _inside(self.root, folder / "model.pt")
                     if old is not None and sha256_of(folder / "model.pt") == old.ref.sha256:
                         models[(name, version)] = old  # unchanged: keep the loaded module
                         continue
-                    models[(name, version)] = _load_version(folder, name, version)
+                    models[(name, version)] = _load_version(self.root, folder, name, version)
                     log.info("loaded model %s/%d", name, version)
                 except (ValueError, OSError) as exc:
                     log.error("refusing model %s/%d: %s", name, version, exc)

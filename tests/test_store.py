@@ -159,6 +159,9 @@ def test_reload_needs_the_admin_token(tmp_path):
     with _client(tmp_path) as c:
         assert c.post("/v1/models/reload").status_code == 401
         assert c.post("/v1/models/reload", headers={"Authorization": "Bearer nope"}).status_code == 401
+        for bare in (TOKEN, f"Basic {TOKEN}", f"Bearer{TOKEN}"):  # the token alone, or another scheme
+            assert c.post("/v1/models/reload", headers={"Authorization": bare}).status_code == 401
+        assert c.post("/v1/models/reload", headers={"Authorization": f"bearer {TOKEN}"}).status_code == 200
     with TestClient(create_app(Settings(model_store=tmp_path, warmup=False))) as c:
         r = c.post("/v1/models/reload", headers={"Authorization": f"Bearer {TOKEN}"})
         assert r.status_code == 403 and r.json()["error"]["code"] == "forbidden"
@@ -183,3 +186,27 @@ def test_warmup_with_a_model_makes_the_service_ready(tmp_path):
     with TestClient(create_app(Settings(model_store=tmp_path, warmup=True))) as c:
         body = wait_ready(c)
         assert body["status"] == "ready" and body["mode"] == "neural+expert"
+
+
+@pytest.mark.parametrize("what", ["model.pt", "manifest.json"])
+def test_a_link_out_of_the_store_is_refused(tmp_path, what):
+    """A version whose file is a symbolic link to a file outside the store (a valid model
+    even, with a matching checksum) is never loaded."""
+    outside = add_version(tmp_path / "elsewhere", 1)
+    folder = add_version(tmp_path / "store", 1)
+    (folder / what).unlink()
+    (folder / what).symlink_to(outside / what)
+    report = ModelStore(tmp_path / "store").reload()
+    assert report["loaded"] == [] and "resolves outside the store" in report["refused"][0]["reason"]
+
+
+def test_the_checked_bytes_are_the_bytes_loaded(tmp_path, monkeypatch):
+    """model.pt is read once: torch.jit.load gets the bytes whose sha256 was checked, not
+    the file again (which could have been swapped in between)."""
+    add_version(tmp_path, 1)
+    sources = []
+    load = torchscript.load
+    monkeypatch.setattr(torchscript, "load", lambda source: sources.append(source) or load(source))
+    ModelStore(tmp_path).reload()
+    (source,) = sources
+    assert not isinstance(source, (str, type(tmp_path))) and hasattr(source, "read")

@@ -22,8 +22,8 @@ def require_admin(service: ServiceDep, authorization: Annotated[str | None, Head
     token = service.settings.admin_token
     if not token:
         raise HTTPException(403, "model management is disabled: set NAHACO_ADMIN_TOKEN to enable it")
-    given = (authorization or "").removeprefix("Bearer ").strip()
-    if not hmac.compare_digest(given.encode(), token.encode()):
+    scheme, _, given = (authorization or "").partition(" ")
+    if scheme.lower() != "bearer" or not hmac.compare_digest(given.strip().encode(), token.encode()):
         raise HTTPException(401, "a valid 'Authorization: Bearer <token>' header is required")
 
 

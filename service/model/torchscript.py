@@ -8,6 +8,7 @@ warning from loading or scripting still reaches the caller.
 
 from __future__ import annotations
 
+import io
 import warnings
 from pathlib import Path
 
@@ -16,11 +17,12 @@ import torch
 _DEPRECATION = r"`torch\.jit\.(load|script)` is deprecated"
 
 
-def load(path: Path) -> torch.jit.ScriptModule:
-    """Load a TorchScript module onto the CPU in eval mode."""
+def load(source: Path | io.BytesIO) -> torch.jit.ScriptModule:
+    """Load a TorchScript module (a file, or bytes already read and checked) onto the CPU
+    in eval mode."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=_DEPRECATION, category=DeprecationWarning)
-        module = torch.jit.load(str(path), map_location="cpu")
+        module = torch.jit.load(source if isinstance(source, io.BytesIO) else str(source), map_location="cpu")
     module.eval()
     return module
 

@@ -26,6 +26,7 @@ import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from pathlib import Path
 
 from service.config import Settings
 from service.domain.errors import InvalidRequest, NotFound, Overloaded, ServiceError, TooLarge
@@ -37,6 +38,7 @@ from service.runtime.destinations import Destinations, RefusedDestination
 from service.runtime.jobstore import FINISHED, JobStore, Lease, Notice
 from service.runtime.metrics import Metrics
 from service.runtime.queues import open_queue
+from service.runtime.secrets import SecretBox, key_file
 from service.runtime.watchdog import Watchdog
 from service.runtime.webhooks import Deliverer, valid_secret
 
@@ -81,12 +83,21 @@ class Jobs:
         self.store = store
         self.worker = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.destinations = Destinations(s.webhook_allow)
+        self.box = self._secret_box(s)
         self.deliverer = Deliverer(store, self.destinations, self._secret, self.worker, s.webhook_max_seconds,
                                    workers=s.webhook_workers, per_host=s.webhook_per_host)
         self._cancels: dict[str, threading.Event] = {}  # jobs held by this process
         self._lock = threading.Lock()
         self.queue = open_queue(s, store, self.worker, self.run, self._place_free)
         self._purged = 0.0
+
+    @staticmethod
+    def _secret_box(s: Settings) -> SecretBox | None:
+        if s.secrets_key:
+            return SecretBox(s.secrets_key)
+        if s.job_store_url.startswith("sqlite:///"):
+            return SecretBox(key_file(Path(s.job_store_url.removeprefix("sqlite:///") + ".key")))
+        return None  # replicas would not share a key: callbacks' own secrets are refused
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -134,6 +145,10 @@ class Jobs:
             if not valid_secret(secret):
                 raise InvalidRequest("bad_secret", "a Standard Webhooks secret is whsec_ and the base64 of 16 "
                                      "to 64 bytes", "callback.secret")
+            if request.callback.secret is not None and self.box is None:
+                raise InvalidRequest("secrets_unsealed", "this service stores no callback secrets: it has no "
+                                     "NAHACO_SECRETS_KEY to seal them with; use NAHACO_WEBHOOK_SECRET",
+                                     "callback.secret")
             try:
                 self.destinations.check_form(request.callback.url)
             except RefusedDestination as exc:
@@ -150,7 +165,8 @@ class Jobs:
         self.check(request)
         callback = None
         if request.callback is not None:
-            callback = {"url": request.callback.url, "secret": request.callback.secret}
+            own = request.callback.secret
+            callback = {"url": request.callback.url, "secret": None if own is None else self.box.seal(own)}
         raw = request.model_dump(mode="json", exclude={"callback"})
         job = {
             "id": job_id or uuid.uuid4().hex, "status": "queued", "created": time.time(), "request": raw,
@@ -362,8 +378,11 @@ class Jobs:
     # ---------------------------------------------------------------- notices, retention
 
     def _secret(self, job: dict) -> str | None:
-        callback = job.get("callback") or {}
-        return callback.get("secret") or self.settings.webhook_secret
+        """The secret to sign the job's webhook with: its own (unsealed), or the service's."""
+        sealed = (job.get("callback") or {}).get("secret")
+        if sealed is None:
+            return self.settings.webhook_secret
+        return self.box.open(sealed) if self.box is not None else None
 
     @staticmethod
     def _notice(job: dict) -> Notice | None:

@@ -14,6 +14,8 @@ from tests.servers import ServerProcess
 
 pytestmark = pytest.mark.postgres
 
+SECRETS_KEY = "kq0F3oK0lKbR7r3Xo2x5mN6b8cD9eF1gH2iJ3kL4mN0="  # a Fernet key the replicas share
+
 
 @pytest.fixture(scope="module")
 def cluster():
@@ -29,7 +31,7 @@ class Replica(ServerProcess):
         super().__init__({"NAHACO_JOB_STORE": url, "NAHACO_WARMUP": "false",
                           "NAHACO_MODEL_STORE": str(tmp / "no-models"), "NAHACO_JOB_HEARTBEAT_S": "0.5",
                           "NAHACO_JOB_STALLED_S": "3", "NAHACO_JOB_PROGRESS_S": "0.2",
-                          "NAHACO_WEBHOOK_ALLOW": "127.0.0.1/32"},
+                          "NAHACO_WEBHOOK_ALLOW": "127.0.0.1/32", "NAHACO_SECRETS_KEY": SECRETS_KEY},
                          log=tmp / f"{name}.log", ready_within=90)
 
     def get(self, job_id: str) -> dict:

@@ -270,3 +270,34 @@ def test_two_services_cannot_share_one_sqlite_store(tmp_path):
         with pytest.raises(RuntimeError, match="another process holds the job store"):
             with TestClient(create_app(Settings(**{**settings.model_dump(), "warmup": False}))):
                 pass
+
+
+def test_callback_secrets_are_sealed_in_the_store(tmp_path):
+    """The job store never holds a callback's secret in the clear; the webhook is still
+    signed with it."""
+    receiver = Receiver()
+    settings = _settings(tmp_path)
+    try:
+        with TestClient(create_app(settings)) as c:
+            job_id = c.post("/v1/plan-jobs", json=_with_callback(receiver.url)).json()["id"]
+            _wait(c, job_id, lambda j: (j["webhook"] or {}).get("delivered"))
+        raw = b"".join(p.read_bytes() for p in settings.data_dir.glob("jobs.sqlite3*") if p.suffix != ".key")
+        assert SECRET.encode() not in raw and SECRET.removeprefix("whsec_").encode() not in raw
+        _, headers, payload = receiver.calls[0]
+        from standardwebhooks import Webhook
+
+        lower = {k.lower(): v for k, v in headers.items()}
+        Webhook(SECRET).verify(payload, {k: lower[k] for k in ("webhook-id", "webhook-timestamp", "webhook-signature")})
+    finally:
+        receiver.close()
+
+
+def test_replicas_on_postgresql_need_a_shared_key_for_callback_secrets(tmp_path):
+    from service.runtime.jobs import Jobs
+
+    shared = Settings(job_store="postgresql://db/nahaco", data_dir=tmp_path)
+    assert Jobs._secret_box(shared) is None  # no key: callbacks' own secrets are refused (422)
+    keyed = Settings(job_store="postgresql://db/nahaco", data_dir=tmp_path,
+                     secrets_key="kq0F3oK0lKbR7r3Xo2x5mN6b8cD9eF1gH2iJ3kL4mN0=")
+    box = Jobs._secret_box(keyed)
+    assert box.open(box.seal(SECRET)) == SECRET and box.seal(SECRET) != box.seal(SECRET)
