@@ -21,6 +21,19 @@ class Settings(BaseSettings):
     model_name: str = Field("nahaco", description="Model served by default")
     model_version: int | None = Field(None, description="Pin the default version (else newest)")
     admin_token: str | None = Field(None, description="Enables model management writes")
+    api_keys: str | None = Field(None, description="Comma-separated tenant:key pairs; set, every plan and job "
+                                 "request needs 'Authorization: Bearer <key>', and a tenant sees only its own jobs "
+                                 "and Idempotency-Keys")
+
+    @property
+    def tenants(self) -> dict[str, str]:
+        """key -> tenant, from api_keys."""
+        out: dict[str, str] = {}
+        for pair in (self.api_keys or "").split(","):
+            if pair.strip():
+                tenant, _, key = pair.strip().partition(":")
+                out[key.strip()] = tenant.strip()
+        return out
 
     # Request limits (413 beyond them).
     max_body_bytes: int = Field(20_000_000, gt=0)
@@ -107,6 +120,15 @@ class Settings(BaseSettings):
     @property
     def job_store_url(self) -> str:
         return self.job_store or f"sqlite:///{self.data_dir / 'jobs.sqlite3'}"
+
+    @field_validator("api_keys")
+    @classmethod
+    def _pairs(cls, v: str | None) -> str | None:
+        for pair in (v or "").split(","):
+            tenant, sep, key = pair.strip().partition(":")
+            if pair.strip() and (not sep or not tenant.strip() or len(key.strip()) < 16):
+                raise ValueError("NAHACO_API_KEYS is tenant:key pairs, each key at least 16 characters")
+        return v
 
     @model_validator(mode="after")
     def _queue(self) -> Settings:

@@ -41,12 +41,13 @@ def _checked(key: str) -> str:
 
 
 async def idempotent(service: Service, scope: str, key: str | None, fingerprint: Callable[[], str],
-                     answer: Callable[[], Awaitable[Answer]]) -> Response:
-    """Run ``answer`` at most once per (scope, key); ``fingerprint`` identifies the body."""
+                     answer: Callable[[], Awaitable[Answer]], tenant: str | None = None) -> Response:
+    """Run ``answer`` at most once per (tenant, scope, key); ``fingerprint`` identifies the
+    body. Tenants' keys never meet: the same key of two tenants is two keys."""
     if key is None:
         return _response(*await answer())
     store = service.jobs.store
-    stored = f"{scope}:{_checked(key)}"
+    stored = f"{scope}:{_checked(key)}" if tenant is None else f"tenant/{tenant}/{scope}:{_checked(key)}"
     print_ = await anyio.to_thread.run_sync(fingerprint)  # a large body: off the event loop
     lease_s = service.settings.job_stalled_s
     state = await anyio.to_thread.run_sync(store.begin_key, stored, print_, service.settings.idempotency_ttl_s,

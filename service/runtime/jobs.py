@@ -154,8 +154,8 @@ class Jobs:
             except RefusedDestination as exc:
                 raise InvalidRequest("forbidden_destination", str(exc), "callback.url") from None
 
-    def submit(self, request: PlanJobRequest, job_id: str | None = None) -> dict:
-        """Check, store and queue a new job; refuses (ServiceError) before storing."""
+    def submit(self, request: PlanJobRequest, job_id: str | None = None, tenant: str | None = None) -> dict:
+        """Check, store and queue a new job (of ``tenant``); refuses (ServiceError) before storing."""
         s = self.settings
         self._purge()
         active = self.store.count_active()
@@ -170,23 +170,24 @@ class Jobs:
         raw = request.model_dump(mode="json", exclude={"callback"})
         job = {
             "id": job_id or uuid.uuid4().hex, "status": "queued", "created": time.time(), "request": raw,
-            "callback": callback, "size": len(json.dumps(raw)),
+            "callback": callback, "size": len(json.dumps(raw)), "tenant": tenant,
         }
         self.store.create(job)
         self.queue.enqueue(job["id"])
         return self.store.get(job["id"])
 
-    def get(self, job_id: str) -> dict:
+    def get(self, job_id: str, tenant: str | None = None) -> dict:
+        """The job; another tenant's is not found (as if it did not exist)."""
         job = self.store.get(job_id)
-        if job is None:
+        if job is None or job["tenant"] != tenant:
             raise NotFound("not_found", f"no plan job {job_id!r}")
         return job
 
-    def cancel(self, job_id: str, wait: float = 1.5) -> dict:
+    def cancel(self, job_id: str, tenant: str | None = None, wait: float = 1.5) -> dict:
         """Stop a job: a queued one never starts; a running one stops searching and keeps
         its best plan; one whose worker died ends at once. Waits up to ``wait`` s for it to
         end; idempotent."""
-        job = self.get(job_id)
+        job = self.get(job_id, tenant)
         if job["status"] in FINISHED:
             return job
         self.store.update(job_id, cancel_requested=True)
@@ -199,11 +200,11 @@ class Jobs:
             # Queued, or held by a worker whose lease ran out: nobody else will end it.
             if self._end_unheld(job_id):
                 break
-            job = self.get(job_id)
+            job = self.get(job_id, tenant)
             if job["status"] in FINISHED or time.monotonic() >= deadline:
                 break
             time.sleep(0.05)
-        return self.get(job_id)
+        return self.get(job_id, tenant)
 
     def _end_unheld(self, job_id: str) -> bool:
         notice = self._notice

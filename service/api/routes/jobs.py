@@ -9,7 +9,7 @@ from fastapi import APIRouter, Header, Request, Response
 from fastapi.responses import StreamingResponse
 
 from service.api.bodies import fingerprint, openapi_body, parse
-from service.api.deps import ServiceDep
+from service.api.deps import CallerDep, ServiceDep
 from service.api.errors import responses
 from service.api.idempotency import idempotent
 from service.api.routes.plans import IdempotencyKey
@@ -25,8 +25,9 @@ router = APIRouter(prefix="/v1/plan-jobs", tags=["plan-jobs"])
 @router.post("", status_code=202, response_model=JobAccepted, openapi_extra=openapi_body(PlanJobRequest),
              responses={202: {"description": "Accepted; `Location` names the job",
                               "headers": {"Location": {"schema": {"type": "string"}}}},
-                        **responses(400, 409, 413, 422, 500, 503)})
-async def create_plan_job(request: Request, service: ServiceDep, idempotency_key: IdempotencyKey = None) -> Response:
+                        **responses(400, 401, 409, 413, 422, 500, 503)})
+async def create_plan_job(request: Request, service: ServiceDep, tenant: CallerDep,
+                          idempotency_key: IdempotencyKey = None) -> Response:
     """Queue a plan; poll `GET /v1/plan-jobs/{id}`, follow its events, or get a webhook.
 
     The job's time limit counts from when it starts planning."""
@@ -36,34 +37,34 @@ async def create_plan_job(request: Request, service: ServiceDep, idempotency_key
     body = await parse(raw, PlanJobRequest)
 
     async def answer() -> tuple[int, str, dict]:
-        job = await anyio.to_thread.run_sync(service.jobs.submit, body)
+        job = await anyio.to_thread.run_sync(service.jobs.submit, body, None, tenant)
         accepted = JobAccepted(id=job["id"], status=job["status"])
         return 202, accepted.model_dump_json(), {"Location": f"/v1/plan-jobs/{job['id']}"}
 
-    return await idempotent(service, "plan-jobs", idempotency_key, lambda: fingerprint(raw), answer)
+    return await idempotent(service, "plan-jobs", idempotency_key, lambda: fingerprint(raw), answer, tenant)
 
 
-@router.get("/{job_id}", response_model=PlanJob, responses=responses(404, 422, 500))
-async def get_plan_job(job_id: str, service: ServiceDep) -> Response:
+@router.get("/{job_id}", response_model=PlanJob, responses=responses(401, 404, 422, 500))
+async def get_plan_job(job_id: str, service: ServiceDep, tenant: CallerDep) -> Response:
     """The job: status, timestamps, progress, the best plan so far (or the plan), its error."""
-    job = await anyio.to_thread.run_sync(service.jobs.get, job_id)
+    job = await anyio.to_thread.run_sync(service.jobs.get, job_id, tenant)
     return Response(view(job).model_dump_json(by_alias=True), media_type="application/json")
 
 
-@router.post("/{job_id}/cancel", response_model=PlanJob, responses=responses(404, 422, 500))
-async def cancel_plan_job(job_id: str, service: ServiceDep) -> Response:
+@router.post("/{job_id}/cancel", response_model=PlanJob, responses=responses(401, 404, 422, 500))
+async def cancel_plan_job(job_id: str, service: ServiceDep, tenant: CallerDep) -> Response:
     """Stop the job's search within a second and keep its best plan (status `cancelled`)."""
-    job = await anyio.to_thread.run_sync(service.jobs.cancel, job_id)
+    job = await anyio.to_thread.run_sync(service.jobs.cancel, job_id, tenant)
     return Response(view(job).model_dump_json(by_alias=True), media_type="application/json")
 
 
 @router.get("/{job_id}/view.svg", response_class=Response,
             responses={200: {"description": "The picture of the job's plan (its best so far while running)",
                              "content": {"image/svg+xml": {"schema": {"type": "string"}}}},
-                       **responses(404, 422, 500)})
-async def plan_job_view(job_id: str, service: ServiceDep) -> Response:
+                       **responses(401, 404, 422, 500)})
+async def plan_job_view(job_id: str, service: ServiceDep, tenant: CallerDep) -> Response:
     """The job's plan as a picture: one panel per level, each route in its own colour."""
-    job = await anyio.to_thread.run_sync(service.jobs.get, job_id)
+    job = await anyio.to_thread.run_sync(service.jobs.get, job_id, tenant)
     if job["result"] is None:
         raise NotFound("no_plan_yet", f"plan job {job_id!r} has no plan yet (status {job['status']})")
     request = PlanRequest.model_validate(job["request"])
@@ -89,13 +90,13 @@ def _last_event_id(value: str | None) -> int:
 @router.get("/{job_id}/events", response_class=StreamingResponse,
             responses={200: {"description": "Server-sent events: `status` and `progress`, each with its `id`; "
                              "resume with Last-Event-ID", "content": {"text/event-stream": {}}},
-                       **responses(404, 422, 500)})
-async def plan_job_events(job_id: str, service: ServiceDep,
+                       **responses(401, 404, 422, 500)})
+async def plan_job_events(job_id: str, service: ServiceDep, tenant: CallerDep,
                           last_event_id: str | None = Header(None, alias="Last-Event-ID")) -> StreamingResponse:
     """Progress of the job as server-sent events, until it ends."""
     jobs = service.jobs
     after = _last_event_id(last_event_id)
-    await anyio.to_thread.run_sync(jobs.get, job_id)  # 404 before the stream starts
+    await anyio.to_thread.run_sync(jobs.get, job_id, tenant)  # 404 before the stream starts
 
     async def stream():
         nonlocal after

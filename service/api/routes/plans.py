@@ -6,7 +6,7 @@ import anyio
 from fastapi import APIRouter, Header, Request, Response
 
 from service.api.bodies import fingerprint, openapi_body, parse, peek_time_limit_ms
-from service.api.deps import ServiceDep
+from service.api.deps import CallerDep, ServiceDep
 from service.api.errors import responses, status_of
 from service.api.idempotency import idempotent
 from service.domain.errors import ServiceError
@@ -30,8 +30,9 @@ def wants_svg(request: Request) -> bool:
 
 
 @router.post("", response_model=PlanResponse, response_model_by_alias=True, openapi_extra=openapi_body(PlanRequest),
-             responses={**_SVG_200, **responses(400, 409, 413, 422, 500, 503)})
-async def create_plan(request: Request, service: ServiceDep, idempotency_key: IdempotencyKey = None) -> Response:
+             responses={**_SVG_200, **responses(400, 401, 409, 413, 422, 500, 503)})
+async def create_plan(request: Request, service: ServiceDep, tenant: CallerDep,
+                      idempotency_key: IdempotencyKey = None) -> Response:
     """Plan routes through the warehouse that serve the cargo, from the AGVs' starts to their ends.
 
     The time limit counts from the request's arrival; a request the service cannot start
@@ -55,7 +56,7 @@ async def create_plan(request: Request, service: ServiceDep, idempotency_key: Id
             return 200, plan.model_dump_json(by_alias=True), {}
 
         scope = "plans.svg" if svg else "plans"
-        response = await idempotent(service, scope, idempotency_key, lambda: fingerprint(raw), answer)
+        response = await idempotent(service, scope, idempotency_key, lambda: fingerprint(raw), answer, tenant)
     except ServiceError as exc:
         service.metrics.requests.labels(str(status_of(exc))).inc()
         raise
