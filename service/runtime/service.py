@@ -60,7 +60,10 @@ class Service:
 
     def start(self) -> None:
         """Load the store now and warm the kernels in the background. A stopped service
-        starts again with a fresh pool and queue (an app's lifespan may run twice)."""
+        starts again with a fresh pool and queue (an app's lifespan may run twice); a
+        started one is left as it is."""
+        if self.jobs is not None and not self._stopped:
+            return
         if self._stopped:
             self.pool = _planning_pool(self.settings.workers)
             self.admission = self._admission()

@@ -21,10 +21,20 @@ from service.runtime.jobstore import FINISHED
 
 router = APIRouter(prefix="/v1/plan-jobs", tags=["plan-jobs"])
 
+# OpenAPI links: what a client (or a stateful fuzzer) does next with the job it made.
+_JOB_LINKS = {
+    name: {"operationId": f"plan-jobs-{operation}", "parameters": {"job_id": "$response.body#/id"},
+           "description": description}
+    for name, operation, description in (
+        ("GetJob", "get_plan_job", "The job"), ("CancelJob", "cancel_plan_job", "Cancel it"),
+        ("JobEvents", "plan_job_events", "Follow its events"), ("JobView", "plan_job_view", "Its picture"))
+}
+
 
 @router.post("", status_code=202, response_model=JobAccepted, openapi_extra=openapi_body(PlanJobRequest),
              responses={202: {"description": "Accepted; `Location` names the job",
-                              "headers": {"Location": {"schema": {"type": "string"}}}},
+                              "headers": {"Location": {"schema": {"type": "string"}}},
+                              "links": _JOB_LINKS},
                         **responses(400, 401, 409, 413, 422, 500, 503)})
 async def create_plan_job(request: Request, service: ServiceDep, tenant: CallerDep,
                           idempotency_key: IdempotencyKey = None) -> Response:
