@@ -19,6 +19,9 @@ services:
     environment:
       NAHACO_JOB_STORE: postgresql://nahaco:nahaco@postgres:5432/nahaco
       NAHACO_WEBHOOK_SECRET: ${NAHACO_WEBHOOK_SECRET:-}
+      # One Fernet key for both replicas, sealing callbacks' own secrets in the database
+      # (python -c "from cryptography.fernet import Fernet; print(Fernet.generate_key().decode())").
+      NAHACO_SECRETS_KEY: ${NAHACO_SECRETS_KEY:-}
     depends_on:
       postgres:
         condition: service_healthy

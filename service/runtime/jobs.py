@@ -343,12 +343,11 @@ class Jobs:
             last[0] = now
             figures = {"elapsed_ms": round(progress.elapsed_ms, 3), "iterations": progress.iterations,
                        "best_cost": progress.best_cost}
-            if not self.store.heartbeat(lease, self.settings.job_stalled_s, progress=figures,
-                                        result=progress.best().model_dump(mode="json")):
+            if not self.store.heartbeat(lease, self.settings.job_stalled_s,
+                                        event=("progress", {**figures, "attempt": lease.attempt}),
+                                        progress=figures, result=progress.best().model_dump(mode="json")):
                 lost.set()
                 cancel.set()
-                return
-            self.store.add_event(lease.job_id, "progress", figures)
 
         start = time.perf_counter()
         deadline = start + (time_limit_ms(self.settings, request) or self.settings.max_time_limit_ms) / 1000.0

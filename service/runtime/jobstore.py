@@ -160,11 +160,11 @@ class JobStore(Protocol):
     def claim_next(self, worker: str, lease_s: float) -> Lease | None: ...
     def take(self, job_id: str, worker: str, lease_s: float) -> Lease | None: ...
     def advance(self, lease: Lease, to: Status, lease_s: float | None = None, **fields: Any) -> bool: ...
-    def heartbeat(self, lease: Lease, lease_s: float, **fields: Any) -> bool: ...
+    def heartbeat(self, lease: Lease, lease_s: float, event: tuple[str, dict] | None = None,
+                  **fields: Any) -> bool: ...
     def end(self, job_id: str, to: Status, fields: dict, lease: Lease | None = None, expired_only: bool = False,
             notice: Callable[[dict], Notice | None] | None = None) -> bool: ...
     def held(self) -> list[tuple[str, str, int]]: ...
-    def add_event(self, job_id: str, kind: str, data: dict) -> int: ...
     def events_after(self, job_id: str, after: int) -> list[Event]: ...
     def begin_key(self, key: str, fingerprint: str, ttl: float, lease_s: float) -> KeyState: ...
     def renew_key(self, key: str, lease_s: float) -> None: ...
@@ -304,14 +304,20 @@ class SqlStore:
             self._event(cur, lease.job_id, "status", data)
             return True
 
-    def heartbeat(self, lease: Lease, lease_s: float, **fields: Any) -> bool:
-        """Renew the lease (and write progress fields); False if the job is no longer ours."""
+    def heartbeat(self, lease: Lease, lease_s: float, event: tuple[str, dict] | None = None, **fields: Any) -> bool:
+        """Renew the lease (and write progress fields, and an event, in the same
+        transaction: a worker paused between the two writes nothing); False if the job is
+        no longer ours."""
         sets, args = self._encode({"lease_until": time.time() + lease_s, **fields})
         where, fence = self._fence(lease)
         with self._tx() as cur:
             cur.execute(self._sql(f"UPDATE nahaco_jobs SET {sets} WHERE {where} AND status IN ('waiting', 'running')"),
                         (*args, *fence))
-            return cur.rowcount == 1
+            if cur.rowcount != 1:
+                return False
+            if event is not None:
+                self._event(cur, lease.job_id, *event)
+            return True
 
     def end(self, job_id: str, to: Status, fields: dict, lease: Lease | None = None, expired_only: bool = False,
             notice: Callable[[dict], Notice | None] | None = None) -> bool:
@@ -374,10 +380,6 @@ class SqlStore:
         cur.execute(self._sql("INSERT INTO nahaco_job_events (job_id, at, kind, data) VALUES (?, ?, ?, ?) "
                               "RETURNING id"), (job_id, time.time(), kind, json.dumps(data)))
         return int(cur.fetchone()[0])
-
-    def add_event(self, job_id: str, kind: str, data: dict) -> int:
-        with self._tx() as cur:
-            return self._event(cur, job_id, kind, data)
 
     def events_after(self, job_id: str, after: int) -> list[Event]:
         rows = self._rows("SELECT id, job_id, at, kind, data FROM nahaco_job_events WHERE job_id = ? AND id > ? "

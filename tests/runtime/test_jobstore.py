@@ -68,7 +68,8 @@ def test_a_worker_that_lost_its_lease_writes_nothing(store):
     time.sleep(0.3)
     b = store.take(job_id, "B", 10)
     assert b == Lease(job_id, "B", 2)
-    assert not store.heartbeat(a, 10, progress=None)
+    assert not store.heartbeat(a, 10, event=("progress", {"attempt": 1}), progress=None)
+    assert [e for e in store.events_after(job_id, 0) if e.kind == "progress"] == []  # nor its event
     assert not store.advance(a, "running", 10)
     assert not store.end(job_id, "succeeded", {"result": None}, lease=a, notice=_notice)
     assert store.advance(b, "running", 10)
