@@ -53,6 +53,8 @@ def check_plan(req: dict, resp: dict) -> None:
     fleet = "agvs" in req and req["agvs"] is not None
     metric = _metric(req)
     graph = metric == "graph"
+    clock = ("service_time" in req.get("cost_model", {}) or any("service_time" in c for c in req["cargo"])
+             or "duration" in (req.get("matrix") or {}))
 
     # Every cargo exactly once: on a route or unassigned.
     served = [s for r in resp["routes"] for s in r["stops"]]
@@ -148,6 +150,7 @@ def check_plan(req: dict, resp: dict) -> None:
             assert leg["cost"] == approx(handling + con)
         for key in ("distance", "congestion", "induced_congestion", "cost"):
             assert route[key] == approx(sum(leg[key] for leg in route["legs"]))
+        _check_clock(req, route, cargo, cm, edges if graph else None, clock)
         load = [cargo[s] for s in stops]
         assert route["load"]["items"] == len(stops)
         assert route["load"]["weight"] == approx(sum(c.get("weight", 0.0) for c in load))
@@ -164,9 +167,50 @@ def check_plan(req: dict, resp: dict) -> None:
     totals = resp["totals"]
     for key in ("distance", "congestion", "induced_congestion", "cost"):
         assert totals[key] == approx(sum(r[key] for r in resp["routes"]))
+    if clock:
+        assert totals["makespan"] == approx(max(r["end_time"] for r in resp["routes"]))
+        assert totals["wait"] == 0.0 and totals["lateness"] == 0.0
+    else:
+        assert not {"makespan", "wait", "lateness"} & set(totals), "no clock: no times"
     assert totals["agvs_used"] == len(resp["routes"])
     if graph and total:
         util = max((edges[e]["tc"] + cm["agv_traffic"] * f) / edges[e]["cap"] for e, f in total.items())
         assert totals["max_utilisation"] == approx(util)
     elif not graph:
         assert totals["max_utilisation"] is None
+
+
+def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict] | None, clock: bool) -> None:
+    """The route's times, from the request: each leg's travel time is its edges' free-flow
+    times plus their congestion from the request's own traffic (or distance / speed plus
+    the given congestion without a graph); the other routes' delay is expected, apart."""
+    if not clock:
+        assert not {"visits", "start_time", "end_time"} & set(route), "no clock: no times"
+        return
+    given = (req.get("matrix") or {}).get("congestion")
+    duration = (req.get("matrix") or {}).get("duration")
+    index = {c["id"]: k for k, c in enumerate(req["cargo"], start=1)}
+
+    def travel(leg: dict) -> float:
+        if edges is not None:
+            return sum(edges[le["edge"]]["time"] + edges[le["edge"]]["con"] for le in leg["edges"])
+        i, j = index.get(leg["from"], 0), index.get(leg["to"], 0)
+        con = given[i][j] if given and i != j else 0.0
+        if duration is not None:
+            return (duration[i][j] if i != j else 0.0) + con
+        return leg["distance"] / cm["speed"] + con
+
+    now, delay, weight, size = 0.0, 0.0, 0.0, 0.0
+    assert route["start_time"] == 0.0 and [v["cargo"] for v in route["visits"]] == route["stops"]
+    for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):
+        c = cargo[visit["cargo"]]
+        now += travel(leg)
+        delay += leg["induced_congestion"]
+        weight, size = weight + c.get("weight", 0.0), size + c.get("size", 0.0)
+        service = c.get("service_time", req.get("cost_model", {}).get("service_time", 0.0))
+        assert visit["kind"] == "pick" and visit["arrival"] == approx(now) and visit["wait"] == 0.0
+        assert visit["start"] == approx(now) and visit["departure"] == approx(now + service)
+        assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
+        assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": k + 1}
+        now += service
+    assert route["end_time"] == approx(now + travel(route["legs"][-1]))

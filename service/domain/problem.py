@@ -286,7 +286,7 @@ def _given_matrix(request: PlanRequest, n: int) -> tuple[np.ndarray, np.ndarray]
     m = request.matrix
     assert m is not None
     out = []
-    for name, rows in (("distance", m.distance), ("congestion", m.congestion)):
+    for name, rows in (("distance", m.distance), ("congestion", m.congestion), ("duration", m.duration)):
         if rows is None:
             out.append(np.zeros((n, n)))
             continue
@@ -301,6 +301,12 @@ def _given_matrix(request: PlanRequest, n: int) -> tuple[np.ndarray, np.ndarray]
                                  f"matrix.{name}")
         a = np.array(rows, dtype=np.float64)
         np.fill_diagonal(a, 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            fits = float(np.max(a, initial=0.0)) * 2 * n <= _MAX_PLAN_FIGURE
+        if name == "duration" and not fits:  # a route's sum would pass 1e15 (the others: _check_finite)
+            row = int(np.argmax(np.max(a, axis=1)))
+            raise InvalidRequest("out_of_range", f"matrix.{name} entries so large that a route's sum of them "
+                                 "would exceed 1e15", f"matrix.{name}[{row}]")
         out.append(a)
     return out[0], out[1]
 

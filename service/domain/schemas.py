@@ -63,6 +63,10 @@ class Cargo(_Strict):
         1.0, description="When the fleet cannot carry everything, the plan serves the most total "
         "priority first: lower priority stays behind first"
     )
+    service_time: NonNegative | None = Field(
+        None, description="Time spent serving it (default cost_model.service_time); given, the plan has a "
+        "clock: each route's visits say when its AGV arrives, serves and leaves"
+    )
 
     @model_validator(mode="after")
     def _one_position(self) -> Cargo:
@@ -96,6 +100,8 @@ class MatrixInput(_Strict):
 
     distance: list[list[NonNegative]] = Field(description="d_ij; the diagonal is ignored")
     congestion: list[list[NonNegative]] | None = Field(None, description="con_ij, default 0")
+    duration: list[list[NonNegative]] | None = Field(
+        None, description="Travel times t_ij (default d_ij / cost_model.speed); given, the plan has a clock")
 
 
 class CostModel(_Strict):
@@ -110,6 +116,9 @@ class CostModel(_Strict):
     agv_traffic: NonNegative = Field(
         1.0, description="kappa: traffic one traversal of an edge by another planned route adds "
         "(DESIGN.md, congestion between routes); 0 plans each route on the request's traffic alone"
+    )
+    service_time: NonNegative = Field(
+        0.0, description="Service time of cargo without their own; given, the plan has a clock"
     )
 
 
@@ -143,6 +152,14 @@ class PlanRequest(_Strict):
     )
     cost_model: CostModel = Field(default_factory=CostModel)
     solver: SolverOptions = Field(default_factory=SolverOptions)
+
+    @property
+    def has_clock(self) -> bool:
+        """Whether the plan reports times: a service time, or travel times, are given
+        (DESIGN.md, time)."""
+        return ("service_time" in self.cost_model.model_fields_set
+                or any(c.service_time is not None for c in self.cargo)
+                or (self.matrix is not None and self.matrix.duration is not None))
 
 
 # ---------------------------------------------------------------- response
@@ -181,6 +198,26 @@ class Load(BaseModel):
     items: int
 
 
+def _absent(value: object) -> bool:
+    return value is None
+
+
+class Visit(BaseModel):
+    """One stop of a route on the plan's clock (time units of the request's free-flow times)."""
+
+    cargo: NodeId
+    kind: Literal["pick"] = "pick"
+    arrival: float = Field(description="When the AGV arrives: the previous departure plus the leg's travel "
+                           "time (free-flow times plus the congestion delay of the request's traffic)")
+    wait: float = Field(description="Time waiting before service starts (none without time windows)")
+    start: float
+    departure: float = Field(description="start + service_time")
+    expected_delay: float = Field(description="Delay the other planned routes are expected to add by here "
+                                  "(the route's induced congestion so far), not in arrival")
+    late: float = Field(description="How late service starts (none without time windows)")
+    load: Load = Field(description="On board after the visit")
+
+
 class Route(BaseModel):
     agv: NodeId = Field(description="The AGV's id (0 for a request without agvs)")
     stops: list[NodeId]
@@ -190,6 +227,10 @@ class Route(BaseModel):
     congestion: float
     induced_congestion: float
     cost: float
+    visits: list[Visit] | None = Field(None, exclude_if=_absent, description="With a clock (a service_time "
+                                       "given): the stops in order, with their times; absent otherwise")
+    start_time: float | None = Field(None, exclude_if=_absent, description="With a clock: when the AGV leaves")
+    end_time: float | None = Field(None, exclude_if=_absent, description="With a clock: when it is at its end")
 
 
 class Unassigned(BaseModel):
@@ -212,6 +253,9 @@ class Totals(BaseModel):
         "drives; null without a graph"
     )
     agvs_used: int
+    makespan: float | None = Field(None, exclude_if=_absent, description="With a clock: the latest end_time")
+    wait: float | None = Field(None, exclude_if=_absent, description="With a clock: all routes' waiting")
+    lateness: float | None = Field(None, exclude_if=_absent, description="With a clock: all visits' lateness")
 
 
 class ModelRef(BaseModel):

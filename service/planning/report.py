@@ -15,7 +15,9 @@ import numpy as np
 
 from service.domain import cost as cm
 from service.domain.problem import DEPOT, Problem
+from service.planning.clock import timeline
 from service.domain.schemas import (
+    Cargo,
     Leg,
     Load,
     NodeId,
@@ -87,6 +89,10 @@ def report(
             induced_congestion=float(sum(leg.induced_congestion for leg in legs)),
             cost=float(sum(leg.cost for leg in legs)),
         ))
+    clock = request.has_clock
+    if clock:
+        cargo_of: dict[NodeId, Cargo] = {c.id: c for c in request.cargo}
+        out = [timeline(route, request, cargo_of) for route in out]
     utilisation = None
     if g is not None and total is not None and total.any():
         used = np.flatnonzero(total)
@@ -100,6 +106,9 @@ def report(
         max_utilisation=utilisation,
         agvs_used=len(out),
     )
+    if clock:
+        totals = totals.model_copy(update={"makespan": max((r.end_time for r in out), default=0.0),
+                                           "wait": 0.0, "lateness": 0.0})
     return out, totals
 
 

@@ -167,7 +167,7 @@ class Jobs:
         if request.callback is not None:
             own = request.callback.secret
             callback = {"url": request.callback.url, "secret": None if own is None else self.box.seal(own)}
-        raw = request.model_dump(mode="json", exclude={"callback"})
+        raw = request.model_dump(mode="json", exclude={"callback"}, exclude_unset=True)  # as sent: defaults stay unset
         job = {
             "id": job_id or uuid.uuid4().hex, "status": "queued", "created": time.time(), "request": raw,
             "callback": callback, "size": len(json.dumps(raw)), "tenant": tenant,

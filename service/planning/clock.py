@@ -1,0 +1,51 @@
+"""The plan's clock: when each AGV arrives at, serves and leaves each of its stops.
+
+Pure arithmetic over a reported route, so every time recomputes from the response and
+the request (tests/recompute.py does, independently). A leg takes its travel time: the
+free-flow times of its edges plus the congestion delay of the request's own traffic
+(Eq. 10 is a delay in time units), or, without a graph, the given duration (default
+distance / speed) plus the given congestion. The delay the other planned routes add (the leg's induced congestion) is
+priced in the cost but is an expectation, not a schedule: it is reported per visit as
+``expected_delay``, not added to the arrival. A route leaves at time 0; without time
+windows no AGV waits and none is late.
+"""
+
+from __future__ import annotations
+
+from service.domain.schemas import Cargo, Leg, Load, NodeId, PlanRequest, Route, Visit
+
+
+def travel_time(leg: Leg, request: PlanRequest, index: dict[NodeId, int]) -> float:
+    """The leg's travel time, without the delay the other routes add: ``index`` gives the
+    matrix row of a cargo id (the depot is row 0)."""
+    own = leg.congestion - leg.induced_congestion
+    if leg.edges is not None:
+        return sum(e.free_flow_time for e in leg.edges) + own
+    given = request.matrix.duration if request.matrix is not None else None
+    if given is not None:
+        i, j = index.get(leg.from_, 0), index.get(leg.to, 0)
+        return (given[i][j] if i != j else 0.0) + own
+    return leg.distance / request.cost_model.speed + own
+
+
+def service_time(cargo: Cargo, request: PlanRequest) -> float:
+    return cargo.service_time if cargo.service_time is not None else request.cost_model.service_time
+
+
+def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
+    """The route with its visits, start_time and end_time."""
+    index = {c.id: k for k, c in enumerate(request.cargo, start=1)}
+    now = delay = weight = size = 0.0
+    items = 0
+    visits = []
+    for leg, stop in zip(route.legs, route.stops):
+        now += travel_time(leg, request, index)
+        delay += leg.induced_congestion
+        cargo = cargo_of[stop]
+        weight, size, items = weight + cargo.weight, size + cargo.size, items + 1
+        start = now
+        now = start + service_time(cargo, request)
+        visits.append(Visit(cargo=stop, arrival=start, wait=0.0, start=start, departure=now, expected_delay=delay,
+                            late=0.0, load=Load(weight=weight, size=size, items=items)))
+    end = now + travel_time(route.legs[-1], request, index)
+    return route.model_copy(update={"visits": visits, "start_time": 0.0, "end_time": end})
