@@ -65,8 +65,12 @@ def _legend(response: PlanResponse, width: float, height: float, colours: dict) 
     util = "" if t.max_utilisation is None else f" · max utilisation {t.max_utilisation:.2f}"
     head = (f"cost {t.cost:.2f} · distance {t.distance:.1f} · congestion {t.congestion:.2f} "
             f"(induced {t.induced_congestion:.2f}){util} · AGVs {t.agvs_used}")
-    out = [f'<text class="totals" x="{PAD}" y="22" font-size="14" font-weight="bold">{escape(head)}</text>',
-           f'<text x="{width - PAD}" y="22" font-size="11" text-anchor="end" fill="#555">&#9632; depot or AGV end '
+    if t.makespan is not None:
+        head += f" · makespan {t.makespan:.1f}"
+    # The totals on the first line, the key on the second: side by side they ran into
+    # each other on one-level plans.
+    out = [f'<text class="totals" x="{PAD}" y="15" font-size="13" font-weight="bold">{escape(head)}</text>',
+           f'<text class="key" x="{PAD}" y="29" font-size="10" fill="#555">&#9632; depot or AGV end '
            f'&#160; &#9633; lift &#160; edges: grey below utilisation 0.5, yellow to red up to 2</text>']
     y = height - 8 - 16 * (len(response.routes) - 1)
     for route in response.routes:
@@ -80,6 +84,45 @@ def _legend(response: PlanResponse, width: float, height: float, colours: dict) 
         out.append(f'<text x="{width - PAD}" y="{_fmt(height - 8)}" font-size="12" text-anchor="end">'
                    f'{len(response.unassigned)} cargo unassigned</text>')
     return out
+
+
+_ROW = 18.0  # one AGV's row of the timeline
+_LABEL = 70.0  # room for its name
+
+
+def _timeline(response: PlanResponse, top: float, width: float, colours: dict) -> tuple[list[str], float]:
+    """With a clock: one row per AGV on a shared time axis, 0 to the makespan: driving
+    (pale), waiting (grey) and service (solid) in the route's colour. Nothing without one."""
+    makespan = response.totals.makespan
+    if makespan is None or not response.routes:
+        return [], 0.0
+    x0, x1 = PAD + _LABEL, width - PAD
+    scale = (x1 - x0) / (makespan or 1.0)
+    at = lambda t: x0 + t * scale  # noqa: E731
+    out = [f'<g class="timeline"><text x="{PAD}" y="{_fmt(top + 12)}" font-size="11" fill="#555">time</text>',
+           f'<text x="{_fmt(x0)}" y="{_fmt(top + 12)}" font-size="10" fill="#555">0</text>',
+           f'<text x="{_fmt(x1)}" y="{_fmt(top + 12)}" font-size="10" text-anchor="end" fill="#555">'
+           f'{makespan:.1f}</text>']
+    y = top + 18
+    for route in response.routes:
+        c = colours[str(route.agv)]
+        out.append(f'<text x="{PAD}" y="{_fmt(y + 11)}" font-size="10">{escape(str(route.agv))}</text>')
+        spans = []
+        clock = route.start_time or 0.0
+        for visit in route.visits or []:
+            spans += [("drive", clock, visit.arrival), ("wait", visit.arrival, visit.start),
+                      ("service", visit.start, visit.departure)]
+            clock = visit.departure
+        spans.append(("drive", clock, route.end_time if route.end_time is not None else clock))
+        for kind, a, b in spans:
+            if b <= a:
+                continue
+            fill = {"drive": f'fill="{c}" fill-opacity="0.3"', "wait": 'fill="#bbbbbb"', "service": f'fill="{c}"'}
+            out.append(f'<rect class="{kind}" data-agv="{escape(str(route.agv))}" x="{_fmt(at(a))}" '
+                       f'y="{_fmt(y + 2)}" width="{at(b) - at(a):.2f}" height="{_fmt(_ROW - 6)}" {fill[kind]}/>')
+        y += _ROW
+    out.append("</g>")
+    return out, 18 + _ROW * len(response.routes)
 
 
 def _svg(width: float, height: float, response: PlanResponse, body: list[str]) -> str:
@@ -115,8 +158,9 @@ def _render_graph(request: PlanRequest, response: PlanResponse) -> str:
     colours = _colours(response)
     cargo_node = {c.id: c.node for c in request.cargo}
     width = PANEL * len(levels)
-    height = LEGEND_H + frame.height + 20 + 16 * len(response.routes)
-    body: list[str] = []
+    timeline, timeline_h = _timeline(response, LEGEND_H + frame.height, width, colours)
+    height = LEGEND_H + frame.height + timeline_h + 20 + 16 * len(response.routes)
+    body: list[str] = [*timeline]
     for k, z in enumerate(levels):
         x0 = k * PANEL
         body.append(f'<rect class="level" x="{_fmt(x0 + 4)}" y="{_fmt(LEGEND_H)}" width="{_fmt(PANEL - 8)}" '
@@ -230,8 +274,9 @@ def _render_plane(request: PlanRequest, response: PlanResponse) -> str:
     frame = _Frame([p[0] for p in points.values()], [p[1] for p in points.values()], 1)
     colours = _colours(response)
     width = PANEL
-    height = LEGEND_H + frame.height + 20 + 16 * len(response.routes)
-    body: list[str] = []
+    timeline, timeline_h = _timeline(response, LEGEND_H + frame.height, width, colours)
+    height = LEGEND_H + frame.height + timeline_h + 20 + 16 * len(response.routes)
+    body: list[str] = [*timeline]
     if not placed:
         body.append(f'<text x="{PAD}" y="{_fmt(LEGEND_H + 14)}" font-size="11" fill="#555">positions not given: '
                     f'stops on a circle</text>')

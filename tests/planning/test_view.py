@@ -105,3 +105,35 @@ def test_cli_writes_the_picture(tmp_path):
     (tmp_path / "req.json").write_text(json.dumps(tiny_request()))
     assert main(["plan", str(tmp_path / "req.json"), "--svg", str(tmp_path / "plan.svg")]) == 0
     assert _tree((tmp_path / "plan.svg").read_text()).get("data-routes") == "1"
+
+
+@pytest.mark.parametrize("graph", [True, False], ids=["graph", "plane"])
+def test_a_plan_with_a_clock_has_a_timeline_per_agv(graph):
+    """One row per route on a shared axis to the makespan: a drive before each visit and
+    after the last, a service span per visit with a service time; none without a clock."""
+    if graph:
+        body = fleet_request(20, 3, seed=5, levels=2, aisles=4, slots=8, solver={"iterations": 3, "seed": 2})
+    else:
+        body = tsp_request(tsp_coords(12, 3))
+        body["solver"] = {"iterations": 3, "seed": 2}
+    plain = PlanRequest.model_validate(body)
+    assert _tree(render(plain, Planner(Settings(warmup=False)).plan(plain))).find(".//s:g[@class='timeline']", NS) is None
+    body.setdefault("cost_model", {})["service_time"] = 2.0
+    req = PlanRequest.model_validate(body)
+    plan = Planner(Settings(warmup=False)).plan(req)
+    tree = _tree(render(req, plan))
+    (line,) = tree.findall(".//s:g[@class='timeline']", NS)
+    for route in plan.routes:
+        rects = [r for r in line.findall("s:rect", NS) if r.get("data-agv") == str(route.agv)]
+        assert sum(r.get("class") == "service" for r in rects) == len(route.visits)
+        assert sum(r.get("class") == "drive" for r in rects) == len(route.legs)
+        right = max(float(r.get("x")) + float(r.get("width")) for r in rects)
+        assert right <= float(tree.get("width")) - 28 + 0.1
+    assert f"makespan {plan.totals.makespan:.1f}" in tree.find(".//s:text[@class='totals']", NS).text
+
+
+def test_the_header_s_totals_and_key_are_on_two_lines(fleet_plan):
+    req, plan = fleet_plan
+    tree = _tree(render(req, plan))
+    totals, key = tree.find(".//s:text[@class='totals']", NS), tree.find(".//s:text[@class='key']", NS)
+    assert float(key.get("y")) - float(totals.get("y")) >= 12
