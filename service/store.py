@@ -37,6 +37,22 @@ class FeatureSpec(BaseModel):
     k: int = Field(ge=2)
 
 
+class Baseline(BaseModel):
+    version: int | None = Field(description="The default version it was measured against; null: there was none")
+    val_gap_vs_expert: float | None
+
+
+class Promotion(BaseModel):
+    """Whether a version may serve by default, and the measurement that decided it: its
+    validation gap against the default's, on the same held-out set (or --promote)."""
+
+    model_config = ConfigDict(extra="allow")
+    promoted: bool
+    forced: bool = False
+    val_gap_vs_expert: float | None = None
+    baseline: Baseline | None = None
+
+
 class Manifest(BaseModel):
     """manifest.json of one model version."""
 
@@ -48,6 +64,12 @@ class Manifest(BaseModel):
     features: FeatureSpec
     training: dict = Field(default_factory=dict)
     metrics: dict = Field(default_factory=dict)
+    promotion: Promotion | None = Field(None, description="Absent (versions made before promotion existed): "
+                                        "promoted")
+
+    @property
+    def promoted(self) -> bool:
+        return self.promotion is None or self.promotion.promoted
 
 
 def sha256_of(path: Path) -> str:
@@ -180,11 +202,27 @@ class ModelStore:
             }
 
     def default(self) -> LoadedModel | None:
+        """The pinned version, else the newest promoted one: a version that validated
+        worse than the default it was measured against never becomes it by being newer."""
         models = self._models
         if self.pinned is not None:
             return models.get((self.name, self.pinned))
-        versions = [v for n, v in models if n == self.name]
+        versions = [v for (n, v), m in models.items() if n == self.name and m.manifest.promoted]
         return models[(self.name, max(versions))] if versions else None
+
+    def why(self, model: LoadedModel) -> str:
+        """Why a version is, or is not, the default (GET /v1/models)."""
+        default, p = self.default(), model.manifest.promotion
+        if model is default:
+            return (f"pinned by NAHACO_MODEL_VERSION={self.pinned}" if self.pinned is not None
+                    else "the newest promoted version")
+        if model.manifest.promoted:
+            return "promoted, but not the newest promoted version" if self.pinned is None else "not the pinned version"
+        base = p.baseline if p is not None else None
+        if p is not None and p.val_gap_vs_expert is not None and base is not None and base.val_gap_vs_expert is not None:
+            return (f"not promoted: validated {p.val_gap_vs_expert:+.2%} vs expert against version {base.version}'s "
+                    f"{base.val_gap_vs_expert:+.2%} on the same held-out set")
+        return "not promoted"
 
     def get(self, version: int | None) -> LoadedModel:
         """The model a request plans with (``version`` None: the default)."""
@@ -229,7 +267,8 @@ class ModelStore:
         for name in names:
             versions = [
                 {"version": v, "state": "loaded", "sha256": m.ref.sha256, "created": m.manifest.created,
-                 "default": default is not None and m is default}
+                 "default": default is not None and m is default, "promoted": m.manifest.promoted,
+                 "why": self.why(m)}
                 for (n, v), m in sorted(models.items()) if n == name
             ]
             refused = [r.model_dump() for r in self._refused if Path(r.path).parent.name == name]

@@ -210,3 +210,25 @@ def test_the_checked_bytes_are_the_bytes_loaded(tmp_path, monkeypatch):
     ModelStore(tmp_path).reload()
     (source,) = sources
     assert not isinstance(source, (str, type(tmp_path))) and hasattr(source, "read")
+
+
+def test_a_version_that_was_not_promoted_never_serves_by_default(tmp_path):
+    """Newer, but validated worse than the default it was measured against: the older
+    promoted version serves, and the listing says why; pinning it still serves it."""
+    add_version(tmp_path, 1)
+    folder = add_version(tmp_path, 2, seed=1)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["promotion"] = {"promoted": False, "forced": False, "val_gap_vs_expert": 0.045,
+                             "baseline": {"version": 1, "val_gap_vs_expert": -0.01}}
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    store = ModelStore(tmp_path)
+    store.reload()
+    assert store.default().ref.version == 1
+    (listing,) = store.listing()
+    v1, v2 = listing["versions"]
+    assert (v1["default"], v1["promoted"], v1["why"]) == (True, True, "the newest promoted version")
+    assert not v2["default"] and not v2["promoted"]
+    assert v2["why"] == "not promoted: validated +4.50% vs expert against version 1's -1.00% on the same held-out set"
+    pinned = ModelStore(tmp_path, pinned=2)
+    pinned.reload()
+    assert pinned.default().ref.version == 2 and pinned.why(pinned.default()) == "pinned by NAHACO_MODEL_VERSION=2"

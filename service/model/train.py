@@ -69,6 +69,7 @@ class TrainConfig:
     name: str = "nahaco"
     version: int = 1
     export: bool = True
+    promote: bool = False  # serve by default even if it validates worse than the default
 
 
 @dataclass
@@ -207,7 +208,32 @@ def _greedy_cost(cost: np.ndarray) -> float:
     return total + cost[cur, 0]
 
 
-def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path) -> Path:
+def promotion(candidate_gap: float, baseline_version: int | None, baseline_gap: float | None,
+              forced: bool = False) -> dict:
+    """A new version serves by default only if it validates at least as well as the
+    current default on the same held-out set (gaps vs expert, lower is better), or when
+    forced; with no default to beat, it does."""
+    promoted = forced or baseline_gap is None or candidate_gap <= baseline_gap
+    return {"promoted": promoted, "forced": forced, "val_gap_vs_expert": candidate_gap,
+            "baseline": {"version": baseline_version, "val_gap_vs_expert": baseline_gap}}
+
+
+def _baseline(store: Path, cfg: TrainConfig, val: list[Problem], val_expert: list[float]) -> tuple[int | None,
+                                                                                                   float | None]:
+    """The store's current default and its gap on this run's held-out set (with its own
+    features and exponent)."""
+    from service.store import ModelStore
+
+    current = ModelStore(store, cfg.name)
+    current.reload()
+    model = current.default()
+    if model is None:
+        return None, None
+    own = TrainConfig(**{**asdict(cfg), "k": model.manifest.features.k, "beta": model.beta})
+    return model.ref.version, validate(model.module, val, val_expert, own)
+
+
+def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promoted: dict | None = None) -> Path:
     """Script the model into ``store/<name>/<version>/`` with its manifest."""
     folder = store / cfg.name / str(cfg.version)
     folder.mkdir(parents=True, exist_ok=True)
@@ -225,6 +251,8 @@ def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path) -> Pa
         "training": {**asdict(cfg), "colony_beta": cfg.beta},
         "metrics": metrics,
     }
+    if promoted is not None:
+        manifest["promotion"] = promoted
     (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return folder
 
@@ -303,8 +331,13 @@ def train(cfg: TrainConfig) -> dict:
     (run / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if cfg.export:
         store = Path(cfg.store) if cfg.store else get_settings().model_store
-        folder = export(model, cfg, metrics, store)
-        log.info("exported %s", folder)
+        base_version, base_gap = _baseline(store, cfg, val, val_expert)
+        decision = promotion(best["val_gap_vs_expert"], base_version, base_gap, cfg.promote)
+        folder = export(model, cfg, metrics, store, decision)
+        metrics["promotion"] = decision
+        log.info("exported %s (%s)", folder, "promoted" if decision["promoted"] else
+                 f"not promoted: {best['val_gap_vs_expert']:+.2%} vs expert against version {base_version}'s "
+                 f"{base_gap:+.2%}; --promote serves it anyway")
     return metrics
 
 
@@ -314,7 +347,9 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     for name, value in asdict(defaults).items():
         flag = "--" + name.replace("_", "-")
-        if isinstance(value, bool):
+        if isinstance(value, bool) and not value:
+            ap.add_argument(flag, dest=name, action="store_true")
+        elif isinstance(value, bool):
             ap.add_argument("--no-" + name.replace("_", "-"), dest=name, action="store_false")
         else:
             ap.add_argument(flag, type=type(value), default=value)

@@ -21,3 +21,33 @@ def test_a_tiny_training_run_exports_a_servable_model(tmp_path):
     store = ModelStore(tmp_path / "store")
     assert store.reload()["loaded"] == ["nahaco/3"]
     assert store.default().manifest.training["ls_weight"] == 0.5
+
+
+def test_promotion_needs_a_validation_at_least_as_good_as_the_default():
+    from service.model.train import promotion
+
+    assert promotion(-0.02, None, None)["promoted"]  # nothing to beat
+    assert promotion(-0.02, 3, -0.01)["promoted"] and promotion(-0.01, 3, -0.01)["promoted"]
+    worse = promotion(0.045, 3, -0.01)
+    assert not worse["promoted"] and worse["baseline"] == {"version": 3, "val_gap_vs_expert": -0.01}
+    assert promotion(0.045, 3, -0.01, forced=True)["promoted"]
+
+
+def test_a_new_version_is_measured_against_the_default_on_the_same_held_out_set(tmp_path):
+    """A second export records the default's gap on its own validation set beside its
+    own, and serves by default only if it is no worse (or with --promote)."""
+    common = dict(minutes=5, steps=2, pool=3, batch=2, ants=4, width=8, layers=2, k=8, min_size=15, max_size=25,
+                  val_every=2, val_iterations=2, store=str(tmp_path / "store"))
+    first = train(TrainConfig(**common, run_dir=str(tmp_path / "a"), version=1))
+    assert first["promotion"]["promoted"] and first["promotion"]["baseline"]["version"] is None
+    second = train(TrainConfig(**common, run_dir=str(tmp_path / "b"), version=2, seed=5))
+    p = second["promotion"]
+    assert p["baseline"]["version"] == 1 and p["baseline"]["val_gap_vs_expert"] is not None
+    assert p["promoted"] == (p["val_gap_vs_expert"] <= p["baseline"]["val_gap_vs_expert"])
+    store = ModelStore(tmp_path / "store")
+    store.reload()
+    assert store.default().ref.version == (2 if p["promoted"] else 1)
+    forced = train(TrainConfig(**common, run_dir=str(tmp_path / "c"), version=3, seed=9, promote=True))
+    assert forced["promotion"]["promoted"] and forced["promotion"]["forced"]
+    store.reload()
+    assert store.default().ref.version == 3
