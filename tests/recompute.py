@@ -57,7 +57,7 @@ def check_plan(req: dict, resp: dict) -> None:
              or "duration" in (req.get("matrix") or {}))
 
     # Every cargo exactly once: on a route or unassigned.
-    served = [s for r in resp["routes"] for s in r["stops"]]
+    served = [s for r in resp["routes"] for s in r["stops"] + r.get("on_board", [])]
     left = [u["id"] for u in resp.get("unassigned", [])]
     assert sorted(map(str, served + left)) == sorted(map(str, cargo)), "every cargo exactly once"
     if not fleet:
@@ -99,7 +99,13 @@ def check_plan(req: dict, resp: dict) -> None:
 
     for route in resp["routes"]:
         stops = route["stops"]
-        assert stops, "only AGVs that move are listed"
+        carried = route.get("on_board", [])
+        assert stops or carried, "only AGVs that move are listed"
+        if fleet:
+            agv = agvs[route["agv"]]
+            assert carried == agv.get("on_board", []), "the cargo on board, as the request says"
+            committed = agv.get("committed", [])
+            assert stops[:len(committed)] == committed, "committed stops first, in their order"
         names = [(leg["from"], leg["to"]) for leg in route["legs"]]
         seq = [names[0][0], *stops, names[-1][1]]
         assert names == list(zip(seq[:-1], seq[1:]))
@@ -151,8 +157,8 @@ def check_plan(req: dict, resp: dict) -> None:
         for key in ("distance", "congestion", "induced_congestion", "cost"):
             assert route[key] == approx(sum(leg[key] for leg in route["legs"]))
         _check_clock(req, route, cargo, cm, edges if graph else None, clock)
-        load = [cargo[s] for s in stops]
-        assert route["load"]["items"] == len(stops)
+        load = [cargo[s] for s in stops + carried]
+        assert route["load"]["items"] == len(stops) + len(carried)
         assert route["load"]["weight"] == approx(sum(c.get("weight", 0.0) for c in load))
         assert route["load"]["size"] == approx(sum(c.get("size", 0.0) for c in load))
         if fleet:
@@ -200,7 +206,9 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
             return (duration[i][j] if i != j else 0.0) + con
         return leg["distance"] / cm["speed"] + con
 
-    now, delay, weight, size = 0.0, 0.0, 0.0, 0.0
+    carried = [cargo[c] for c in route.get("on_board", [])]
+    now, delay = 0.0, 0.0
+    weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
     assert route["start_time"] == 0.0 and [v["cargo"] for v in route["visits"]] == route["stops"]
     for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):
         c = cargo[visit["cargo"]]
@@ -211,6 +219,6 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
         assert visit["kind"] == "pick" and visit["arrival"] == approx(now) and visit["wait"] == 0.0
         assert visit["start"] == approx(now) and visit["departure"] == approx(now + service)
         assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
-        assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": k + 1}
+        assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": len(carried) + k + 1}
         now += service
     assert route["end_time"] == approx(now + travel(route["legs"][-1]))

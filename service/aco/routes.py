@@ -76,8 +76,11 @@ def make_data(
     v_end: np.ndarray,
     v_cap: np.ndarray,
     v_maxdist: np.ndarray,
+    moving: np.ndarray | None = None,
 ) -> FleetData:
-    """Check and pack a problem.
+    """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
+    their end even with no customer (cargo on board, stops already committed): their
+    empty route costs its leg; any other's is parked, and free.
 
     Raises
     ------
@@ -108,8 +111,11 @@ def make_data(
 
     def clean(a: np.ndarray) -> np.ndarray:
         a = np.where(np.isfinite(a), a, big)
+        kept = a[v_start, v_end]
         # An arc between two terminals is a parked vehicle (an empty route): free.
         a[np.ix_(terminals, terminals)] = 0.0
+        if moving is not None:
+            a[v_start[moving], v_end[moving]] = kept[moving]
         return np.ascontiguousarray(a, np.float64)
     return FleetData(
         cost=clean(cost), dist=clean(dist),

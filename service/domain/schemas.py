@@ -93,6 +93,11 @@ class Agv(_Strict):
     end: NodeId | Point | None = Field(None, description="Where it ends; default its start")
     capacity: Capacity = Field(default_factory=Capacity)
     max_distance: Positive | None = Field(None, description="Longest route it may drive (sum of leg distances)")
+    on_board: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it already carries: "
+                                   "in its load from the start, not visited again, brought to its end")
+    committed: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it has been told to "
+                                    "serve next, in that order: the plan keeps them first on its route and only "
+                                    "adds stops after them")
 
 
 class MatrixInput(_Strict):
@@ -227,6 +232,8 @@ class Route(BaseModel):
     congestion: float
     induced_congestion: float
     cost: float
+    on_board: list[NodeId] | None = Field(None, exclude_if=_absent, description="Cargo it carried from the start "
+                                          "(agvs[].on_board), in its load; absent when none")
     visits: list[Visit] | None = Field(None, exclude_if=_absent, description="With a clock (a service_time "
                                        "given): the stops in order, with their times; absent otherwise")
     start_time: float | None = Field(None, exclude_if=_absent, description="With a clock: when the AGV leaves")

@@ -35,8 +35,9 @@ def service_time(cargo: Cargo, request: PlanRequest) -> float:
 def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
     """The route with its visits, start_time and end_time."""
     index = {c.id: k for k, c in enumerate(request.cargo, start=1)}
-    now = delay = weight = size = 0.0
-    items = 0
+    now = delay = 0.0
+    carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
+    weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)
     visits = []
     for leg, stop in zip(route.legs, route.stops):
         now += travel_time(leg, request, index)

@@ -34,6 +34,7 @@ from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
 from service.planning.report import PlannedRoute, place_attributes
+from service.planning.underway import Underway, fixed_load, prefix_distance
 
 _EPS = 1e-9
 
@@ -49,9 +50,12 @@ def interaction_weights(problem: Problem, request: PlanRequest) -> np.ndarray | 
     return w if w.max() > 0 else None
 
 
-def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[Unassigned]]:
+def fleet_data(problem: Problem, request: PlanRequest,
+               moving: Underway | None = None) -> tuple[FleetData, list[Unassigned]]:
     """The solver's problem over all places on the static leg costs, and the cargo no AGV
-    can serve on its own."""
+    can serve on its own. AGVs under way (``moving``) start the search at their last
+    committed stop with the capacity and distance their prefix and cargo on board leave;
+    those cargo are not planned."""
     assert request.agvs is not None and problem.agv_start is not None and problem.agv_end is not None
     agvs, n, p = request.agvs, problem.n, problem.n_places
     cap = np.array([[np.inf if v is None else v for v in (a.capacity.weight, a.capacity.size, a.capacity.items)]
@@ -62,14 +66,23 @@ def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[
     demand[1:n, 1] = [c.size for c in request.cargo]
     demand[1:n, 2] = 1.0
 
-    start, end = problem.agv_start, problem.agv_end
+    start, end = problem.agv_start.copy(), problem.agv_end
+    if moving is not None:
+        for k in range(len(agvs)):
+            cap[k] -= fixed_load(problem, moving.on_board[k] + moving.committed[k])
+            max_distance[k] -= prefix_distance(problem, int(start[k]), moving.committed[k])
+            if moving.committed[k]:
+                start[k] = moving.committed[k][-1]
     fits = (demand[None, 1:n, :] <= cap[:, None, :] + _EPS).all(axis=2)  # (K, cargo)
     out, back = problem.distance[start][:, 1:n], problem.distance[1:n][:, end].T
     reach = np.isfinite(out) & np.isfinite(back)
     within = out + back <= max_distance[:, None] + _EPS
     unassigned: list[Unassigned] = []
     plannable = np.zeros(n - 1, dtype=bool)
+    fixed = moving.fixed if moving is not None else set()
     for k, c in enumerate(request.cargo):
+        if k + 1 in fixed:  # on board or committed: not the search's to plan
+            continue
         if not fits[:, k].any():
             reason, why = "exceeds_capacity", "heavier or larger than any AGV carries"
         elif not (fits[:, k] & reach[:, k]).any():
@@ -84,7 +97,7 @@ def fleet_data(problem: Problem, request: PlanRequest) -> tuple[FleetData, list[
     priority[1:n] = np.where(plannable, [c.priority for c in request.cargo], 0.0)
 
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
-                     end.astype(np.int32), cap, max_distance)
+                     end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None)
     return data, unassigned
 
 
@@ -126,8 +139,10 @@ class CongestionPrices:
         cost = cm.leg_cost(cm.handling(distance, self.size, self.weight, self.special, m.alpha, m.beta, m.gamma),
                            congestion)
         k = base.cost.shape[0]
-        return make_data(cost, distance, base.demand, base.priority, base.loc[k::2], base.loc[k + 1::2],
-                         base.v_cap, base.v_maxdist)
+        start, end = base.loc[k::2], base.loc[k + 1::2]
+        moving = (base.cost[start, end] > 0) & (start != end)  # their empty route was kept as a real leg
+        return make_data(cost, distance, base.demand, base.priority, start, end, base.v_cap, base.v_maxdist,
+                         moving)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:
@@ -169,7 +184,7 @@ def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute],
 def route_legs(problem: Problem, routes: list[PlannedRoute]) -> list[list[np.ndarray]]:
     """Each route's legs along ``problem``'s shortest paths, as super-arcs."""
     c, paths = problem.contracted, problem.paths
-    return [[leg_super_arcs(c, paths, i, j) for i, j in zip(r.places[:-1], r.places[1:])] if r.stops else []
+    return [[leg_super_arcs(c, paths, i, j) for i, j in zip(r.places[:-1], r.places[1:])] if r.moves else []
             for r in routes]
 
 
@@ -207,7 +222,7 @@ def reroute_legs(
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
-            for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.stops else ():
+            for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.moves else ():
                 if time.perf_counter() > deadline:
                     return legs
                 old = legs[r][k]
@@ -233,5 +248,5 @@ def reroute_legs(
 
 
 def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> list[PlannedRoute]:
-    return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.stops else None)
+    return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.moves else None, r.carried)
             for k, r in enumerate(routes)]

@@ -38,6 +38,7 @@ from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverRe
 from service.planning import fleet
 from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
+from service.planning.underway import underway
 
 log = logging.getLogger("service.planner")
 
@@ -128,7 +129,7 @@ class Planner:
             self.models.get(request.solver.model_version)
         problem = build_problem(request)
         if request.agvs is not None:
-            fleet.fleet_data(problem, request)
+            fleet.fleet_data(problem, request, underway(problem, request))
 
     def plan(
         self,
@@ -257,7 +258,8 @@ class Planner:
 
     def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, deadline, heard, respond):
         agvs = request.agvs
-        data, unassigned = fleet.fleet_data(problem, request)
+        moving = underway(problem, request)
+        data, unassigned = fleet.fleet_data(problem, request, moving)
         o = request.solver
         params = FleetParams(
             n_ants=o.ants or FleetParams.n_ants,
@@ -267,7 +269,10 @@ class Planner:
         )
 
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:
-            return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *stops, int(problem.agv_end[k])])
+            """The whole routes: from each AGV's position through its committed stops, then
+            the search's, to its end."""
+            return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *moving.committed[k], *stops,
+                                                   int(problem.agv_end[k])], carried=tuple(moving.on_board[k]))
                     for k, (a, stops) in enumerate(zip(agvs, plans))]
 
         def unserved_as_unassigned(places: list[int]) -> list[Unassigned]:

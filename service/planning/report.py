@@ -40,10 +40,16 @@ class PlannedRoute:
     agv: NodeId
     places: list[int]
     arcs: list[np.ndarray] | None = None
+    carried: tuple[int, ...] = ()  # cargo places on board from the start
 
     @property
     def stops(self) -> list[int]:
         return self.places[1:-1]
+
+    @property
+    def moves(self) -> bool:
+        """Whether the AGV drives: it has stops, or cargo on board to bring to its end."""
+        return bool(self.stops) or bool(self.carried)
 
 
 def leg_arcs(problem: Problem, route: PlannedRoute) -> list[np.ndarray] | None:
@@ -59,7 +65,7 @@ def report(
     problem: Problem, request: PlanRequest, routes: list[PlannedRoute], unassigned: list[Unassigned]
 ) -> tuple[list[Route], Totals]:
     """The response's routes (those that move) and totals."""
-    moving = [r for r in routes if r.stops]
+    moving = [r for r in routes if r.moves]
     g = problem.graph
     kappa = request.cost_model.agv_traffic
     arcs: list[list[np.ndarray]] = []  # per route, per leg: arc indices
@@ -78,10 +84,11 @@ def report(
             legs = [_metric_leg(problem, r, k, i, j) for k, (i, j) in enumerate(pairwise(r.places))]
         else:
             legs = _graph_legs(problem, request, r, arcs[q], own[q], total, kappa)
-        cargo = [request.cargo[p - 1] for p in r.stops]
+        cargo = [request.cargo[p - 1] for p in (*r.carried, *r.stops)]
         out.append(Route(
             agv=r.agv,
             stops=[problem.stop_ids[p] for p in r.stops],
+            on_board=[problem.stop_ids[p] for p in r.carried] if r.carried else None,
             legs=legs,
             load=Load(weight=sum(c.weight for c in cargo), size=sum(c.size for c in cargo), items=len(cargo)),
             distance=float(sum(leg.distance for leg in legs)),

@@ -1,0 +1,92 @@
+"""AGVs under way (issue 23, first part): cargo on board, committed next stops."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from service.config import Settings
+from service.domain.errors import InvalidRequest
+from service.domain.schemas import PlanRequest
+from service.instances import fleet_request
+from service.planning.planner import Planner
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+
+@pytest.fixture(scope="module")
+def planner(tmp_path_factory) -> Planner:
+    return Planner(Settings(model_store=tmp_path_factory.mktemp("store"), warmup=False))
+
+
+def _plan(planner: Planner, body: dict) -> dict:
+    return planner.plan(PlanRequest.model_validate(body)).model_dump(mode="json", by_alias=True)
+
+
+def _two(**first) -> dict:
+    body = tiny_request(iterations=5, seed=3)
+    body["agvs"] = [{"id": "a1", **first}, {"id": "a2"}]
+    return body
+
+
+def test_cargo_on_board_counts_toward_the_load_and_is_not_visited(planner):
+    body = _two(on_board=["p1"], capacity={"weight": 12})  # p1 weighs 10: 2 left
+    plan = _plan(planner, body)
+    check_plan(body, plan)
+    (a1,) = [r for r in plan["routes"] if r["agv"] == "a1"]
+    assert a1["on_board"] == ["p1"] and "p1" not in [s for r in plan["routes"] for s in r["stops"]]
+    assert a1["load"]["weight"] <= 12 and a1["load"]["items"] == len(a1["stops"]) + 1
+
+
+def test_an_agv_with_cargo_on_board_and_nothing_else_still_drives_to_its_end(planner):
+    body = _two(on_board=["p1"], capacity={"items": 1}, end="h")  # full: it takes nothing more
+    plan = _plan(planner, body)
+    check_plan(body, plan)
+    (a1,) = [r for r in plan["routes"] if r["agv"] == "a1"]
+    assert a1["stops"] == [] and a1["on_board"] == ["p1"] and a1["legs"][-1]["to"] == "end"
+    assert a1["distance"] > 0
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(order=st.permutations(["p1", "p2", "p3", "p4"]), cut=st.integers(0, 4), split=st.integers(0, 4))
+def test_committed_stops_are_never_reordered_or_dropped(planner, order, cut, split):
+    """Any committed prefixes over the two AGVs: each route starts with its own, in order."""
+    committed = order[:cut]
+    body = _two(committed=committed[:split])
+    body["agvs"][1]["committed"] = committed[split:]
+    plan = _plan(planner, body)
+    check_plan(body, plan)  # asserts every route starts with its committed stops
+    routes = {r["agv"]: r["stops"] for r in plan["routes"]}
+    for agv in body["agvs"]:
+        assert routes.get(agv["id"], [])[:len(agv["committed"])] == agv["committed"]
+
+
+def test_a_fleet_under_way_plans_the_rest(planner):
+    body = fleet_request(30, 3, seed=8, levels=2, aisles=4, slots=8, solver={"iterations": 5, "seed": 1})
+    ids = [c["id"] for c in body["cargo"]]
+    body["agvs"][0]["committed"] = ids[:3]
+    body["agvs"][1]["on_board"] = ids[3:5]
+    body["agvs"][1]["committed"] = ids[5:6]
+    plan = _plan(planner, body)
+    check_plan(body, plan)
+
+
+@pytest.mark.parametrize(("agv", "code", "field"), [
+    ({"committed": ["p1", "nope"]}, "unknown_cargo", "agvs[0].committed[1]"),
+    ({"on_board": ["p2"], "committed": ["p2"]}, "duplicate_cargo", "agvs[0].committed[0]"),
+    ({"on_board": ["p1"], "committed": ["p3"], "capacity": {"weight": 12}}, "over_capacity", "agvs[0].committed"),
+    ({"on_board": ["p1", "p3"], "capacity": {"items": 1}}, "over_capacity", "agvs[0].on_board"),
+    ({"committed": ["p3", "p4"], "max_distance": 3}, "over_max_distance", "agvs[0].committed"),
+])
+def test_what_cannot_be_kept_is_a_422_naming_the_field(planner, agv, code, field):
+    with pytest.raises(InvalidRequest) as err:
+        planner.plan(PlanRequest.model_validate(_two(**agv)))
+    assert (err.value.code, err.value.field) == (code, field)
+
+
+def test_the_same_checks_through_http(client):
+    body = _two(committed=["p1", "nope"])
+    for path in ("/v1/plans", "/v1/plan-jobs"):
+        r = client.post(path, json=body)
+        assert r.status_code == 422 and r.json()["error"]["field"] == "agvs[0].committed[1]"
