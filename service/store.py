@@ -37,7 +37,7 @@ class FeatureSpec(BaseModel):
     k: int = Field(ge=2)
 
 
-class Baseline(BaseModel):
+class PromotionBaseline(BaseModel):
     version: int | None = Field(description="The default version it was measured against; null: there was none")
     val_gap_vs_expert: float | None
 
@@ -50,7 +50,7 @@ class Promotion(BaseModel):
     promoted: bool
     forced: bool = False
     val_gap_vs_expert: float | None = None
-    baseline: Baseline | None = None
+    baseline: PromotionBaseline | None = None
 
 
 class Manifest(BaseModel):

@@ -142,6 +142,18 @@ class SolverOptions(_Strict):
     )
 
 
+class BaselineRoute(_Strict):
+    agv: NodeId
+    stops: list[NodeId] = Field(description="Cargo ids in the order the AGV was to serve them")
+
+
+class Baseline(_Strict):
+    """The plan the AGVs are executing: the search starts from it, and the answer counts
+    what changed."""
+
+    routes: list[BaselineRoute]
+
+
 class PlanRequest(_Strict):
     warehouse: Warehouse | None = None
     depot: NodeId | Point | None = Field(None, description="Node id, or a point without a graph; "
@@ -157,6 +169,8 @@ class PlanRequest(_Strict):
     )
     cost_model: CostModel = Field(default_factory=CostModel)
     solver: SolverOptions = Field(default_factory=SolverOptions)
+    baseline: Baseline | None = Field(None, description="The plan the AGVs are executing (with agvs): a warm "
+                                      "start, and the response's changes count against it")
 
     @property
     def has_clock(self) -> bool:
@@ -288,6 +302,16 @@ class SolverReport(BaseModel):
                                 "plan that is only the greedy tour because the limit left no room to search")
 
 
+class Changes(BaseModel):
+    """The plan against the request's baseline, per cargo stop."""
+
+    kept: int = Field(description="On the same AGV, in the same order among the stops both plans give it")
+    moved: int = Field(description="On another AGV")
+    reordered: int = Field(description="On the same AGV, in another order")
+    new: int = Field(description="Not in the baseline")
+    dropped: int = Field(description="In the baseline, not on a route now (unassigned, on board, or gone)")
+
+
 class PlanResponse(BaseModel):
     plan_id: str
     model: ModelRef | None
@@ -295,6 +319,7 @@ class PlanResponse(BaseModel):
     unassigned: list[Unassigned] = Field(default_factory=list)
     totals: Totals
     solver: SolverReport
+    changes: Changes | None = Field(None, exclude_if=_absent, description="With a baseline: what changed")
 
 
 # ---------------------------------------------------------------- errors

@@ -38,7 +38,7 @@ from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverRe
 from service.planning import fleet
 from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
-from service.planning.underway import underway
+from service.planning.underway import changes, check_baseline, underway, warm_start
 
 log = logging.getLogger("service.planner")
 
@@ -127,6 +127,7 @@ class Planner:
             if self.models is None:
                 raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
             self.models.get(request.solver.model_version)
+        check_baseline(request)
         problem = build_problem(request)
         if request.agvs is not None:
             fleet.fleet_data(problem, request, underway(problem, request))
@@ -155,6 +156,7 @@ class Planner:
         """
         start = time.perf_counter() if start is None else start
         check_limits(self.settings, request)
+        check_baseline(request)
         opts = request.solver
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
         limit_ms = time_limit_ms(self.settings, request)
@@ -213,6 +215,7 @@ class Planner:
                 routes=planned,
                 unassigned=unassigned,
                 totals=totals,
+                changes=changes(request, planned),
                 solver=SolverReport(
                     heuristic=opts.heuristic, iterations=iterations,
                     elapsed_ms=round((time.perf_counter() - start) * 1000.0, 3), ants=ants, seed=seed,
@@ -302,7 +305,7 @@ class Planner:
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
-        plans = None
+        plans = warm_start(request, data, moving)  # the baseline, where there is one
         for phase, until in enumerate(bounds):
             phase_stop = stop if until is None else _Phase(stop, schedule, until)
             result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,

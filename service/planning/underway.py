@@ -92,3 +92,75 @@ def _check_prefixes(problem: Problem, request: PlanRequest, u: Underway) -> None
         if agv.max_distance is not None and sum(legs) > agv.max_distance + 1e-9:
             raise InvalidRequest("over_max_distance", f"its committed stops alone take {sum(legs):g}, over its "
                                  f"max_distance of {agv.max_distance:g}", f"agvs[{k}].committed")
+
+
+# ---------------------------------------------------------------- the baseline plan
+
+
+def check_baseline(request: PlanRequest) -> None:
+    """A baseline names the request's AGVs, each once; its cargo may be gone (dropped)."""
+    if request.baseline is None:
+        return
+    if request.agvs is None:
+        raise InvalidRequest("baseline_without_agvs", "a baseline is a fleet plan: name the agvs", "baseline")
+    agvs = {a.id for a in request.agvs}
+    seen = set()
+    for i, route in enumerate(request.baseline.routes):
+        if route.agv not in agvs:
+            raise InvalidRequest("unknown_agv", f"{route.agv!r} is not an AGV of this request",
+                                 f"baseline.routes[{i}].agv")
+        if route.agv in seen:
+            raise InvalidRequest("duplicate_agv", f"AGV {route.agv!r} has two baseline routes",
+                                 f"baseline.routes[{i}].agv")
+        seen.add(route.agv)
+
+
+def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] | None:
+    """The baseline as the search's first plan: each AGV's baseline stops that are still
+    the search's to plan, in order, as long as its capacity and distance allow (what does
+    not fit is left for the search to place). None without a baseline."""
+    if request.baseline is None:
+        return None
+    assert request.agvs is not None
+    place = {cg.id: k for k, cg in enumerate(request.cargo, start=1)}
+    routes = {r.agv: r.stops for r in request.baseline.routes}
+    m, used, out = data.cost.shape[0], set(), []
+    for k, agv in enumerate(request.agvs):
+        start, end = int(data.loc[m + 2 * k]), int(data.loc[m + 2 * k + 1])
+        load, dist, last, stops = np.zeros(3), 0.0, start, []
+        for cid in routes.get(agv.id, []):
+            x = place.get(cid)
+            if x is None or x in used or data.priority[x] <= 0:
+                continue  # gone, twice, on board, committed, or unplannable
+            new_load = load + data.demand[x]
+            new_dist = dist + data.dist[last, x]
+            if (new_load > data.v_cap[k] + 1e-9).any() or new_dist + data.dist[x, end] > data.v_maxdist[k] + 1e-9:
+                continue
+            load, dist, last = new_load, new_dist, x
+            stops.append(x)
+            used.add(x)
+        out.append(stops)
+    return out
+
+
+def changes(request: PlanRequest, routes) -> dict | None:
+    """Per cargo stop, the plan against the baseline: kept, moved, reordered, new, dropped."""
+    if request.baseline is None:
+        return None
+    before = {cid: (r.agv, i) for r in request.baseline.routes for i, cid in enumerate(r.stops)}
+    after = {cid: (r.agv, i) for r in routes for i, cid in enumerate(r.stops)}
+    counts = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped"), 0)
+    for cid in before.keys() - after.keys():
+        counts["dropped"] += 1
+    for cid, (agv, _) in after.items():
+        if cid not in before:
+            counts["new"] += 1
+        elif before[cid][0] != agv:
+            counts["moved"] += 1
+    # On one AGV, a stop is kept if its rank among the stops both plans give that AGV is the same.
+    for r in routes:
+        common = [cid for cid in r.stops if before.get(cid, (None,))[0] == r.agv]
+        old = sorted(common, key=lambda cid: before[cid][1])
+        for a, b in zip(common, old):
+            counts["kept" if a == b else "reordered"] += 1
+    return counts

@@ -90,3 +90,46 @@ def test_the_same_checks_through_http(client):
     for path in ("/v1/plans", "/v1/plan-jobs"):
         r = client.post(path, json=body)
         assert r.status_code == 422 and r.json()["error"]["field"] == "agvs[0].committed[1]"
+
+
+def test_a_baseline_is_the_warm_start_and_the_answer_counts_its_changes(planner):
+    body = fleet_request(24, 3, seed=4, levels=2, aisles=4, slots=8, solver={"iterations": 4, "seed": 1})
+    first = _plan(planner, body)
+    baseline = {"routes": [{"agv": r["agv"], "stops": r["stops"]} for r in first["routes"]]}
+    again = {**body, "baseline": baseline, "solver": {"iterations": 1, "seed": 9}}
+    plan = _plan(planner, again)
+    check_plan(again, plan)
+    served = sum(len(r["stops"]) for r in first["routes"])
+    c = plan["changes"]
+    assert sum(c.values()) - c["dropped"] == sum(len(r["stops"]) for r in plan["routes"])
+    assert c["new"] == 0 and c["dropped"] <= len(first["unassigned"]) + served
+    assert plan["totals"]["cost"] <= first["totals"]["cost"] + 1e-6  # from the baseline, never worse
+    # A new order and one gone: the new one is new, the gone one dropped.
+    gone = first["routes"][0]["stops"][0]
+    changed = {**again, "cargo": [c for c in body["cargo"] if c["id"] != gone] + [{**body["cargo"][0], "id": "late"}]}
+    plan = _plan(planner, changed)
+    check_plan(changed, plan)
+    assert plan["changes"]["new"] == 1 and plan["changes"]["dropped"] >= 1
+    assert "changes" not in _plan(planner, body)
+
+
+def test_a_baseline_over_capacity_now_is_cut_to_what_fits(planner):
+    body = _two(capacity={"items": 1})
+    body["baseline"] = {"routes": [{"agv": "a1", "stops": ["p1", "p2", "p3"]}, {"agv": "a2", "stops": ["p4", "gone"]}]}
+    plan = _plan(planner, body)
+    check_plan(body, plan)
+    assert plan["changes"]["dropped"] >= 1  # 'gone' is no cargo now
+
+
+@pytest.mark.parametrize(("baseline", "agvs", "code", "field"), [
+    ({"routes": [{"agv": "nobody", "stops": []}]}, True, "unknown_agv", "baseline.routes[0].agv"),
+    ({"routes": [{"agv": "a1", "stops": []}, {"agv": "a1", "stops": []}]}, True, "duplicate_agv",
+     "baseline.routes[1].agv"),
+    ({"routes": []}, False, "baseline_without_agvs", "baseline"),
+])
+def test_a_bad_baseline_is_a_422(planner, baseline, agvs, code, field):
+    body = _two() if agvs else tiny_request()
+    body["baseline"] = baseline
+    with pytest.raises(InvalidRequest) as err:
+        planner.plan(PlanRequest.model_validate(body))
+    assert (err.value.code, err.value.field) == (code, field)

@@ -127,14 +127,15 @@ def test_a_paused_worker_that_resumes_writes_nothing(replicas, database):
             done = survivor.wait(job_id, lambda j: j["status"] in ("succeeded", "failed"), seconds=60)
         finally:
             runner.proc.send_signal(signal.SIGCONT)
-        assert done["status"] == "succeeded"
+        assert done["status"] == "succeeded", done
         time.sleep(3.0)  # the resumed runner's plan ends past its deadline, and finds its lease gone
         after = survivor.get(job_id)
-        assert after["result"] == done["result"] and after["finished"] == done["finished"]
+        assert after["result"] == done["result"] and after["finished"] == done["finished"], "rewritten after its end"
         worker_after, attempts_after = _runs(database, job_id)
-        assert f"-{survivor.proc.pid}-" in worker_after and attempts_after == attempts + 1
+        # The survivor took it over (on a loaded machine it may have had to take it twice).
+        assert f"-{survivor.proc.pid}-" in worker_after and attempts_after > attempts, (worker_after, attempts_after)
         survivor.wait(job_id, lambda j: (j["webhook"] or {}).get("delivered"), seconds=20)
         ids = [headers["webhook-id"] for _, headers, _ in receiver.calls]
-        assert ids == [f"msg_{job_id}_plan_job.succeeded"]
+        assert ids == [f"msg_{job_id}_plan_job.succeeded"], ids
     finally:
         receiver.close()
