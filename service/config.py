@@ -90,6 +90,8 @@ class Settings(BaseSettings):
     max_job_bytes: int = Field(5_000_000, gt=0, description="Largest stored request of a job (413 beyond)")
     job_retention_s: float = Field(7 * 86_400.0, gt=0, description="Finished jobs and their events are deleted "
                                    "this long after they end (7 days)")
+    plan_retention_s: float = Field(86_400.0, gt=0, description="How long plans are kept for baselines and "
+                                    "GET /v1/plans/{id} (a day)")
     webhook_secret: str | None = Field(None, description="Standard Webhooks secret for callbacks without their own")
     secrets_key: str | None = Field(None, description="Fernet key sealing callbacks' own secrets in the job store "
                                     "(required with PostgreSQL; SQLite makes a key file beside its database)")

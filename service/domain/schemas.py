@@ -149,9 +149,17 @@ class BaselineRoute(_Strict):
 
 class Baseline(_Strict):
     """The plan the AGVs are executing: the search starts from it, and the answer counts
-    what changed."""
+    what changed. Its routes, or the id of a plan the service kept."""
 
-    routes: list[BaselineRoute]
+    routes: list[BaselineRoute] | None = None
+    plan_id: str | None = Field(None, description="A plan this service made (kept NAHACO_PLAN_RETENTION_S), or "
+                                "a plan job's id")
+
+    @model_validator(mode="after")
+    def _one(self) -> Baseline:
+        if (self.routes is None) == (self.plan_id is None):
+            raise ValueError("a baseline gives either its routes or the plan_id of a kept plan")
+        return self
 
 
 class PlanRequest(_Strict):
@@ -300,6 +308,19 @@ class SolverReport(BaseModel):
     )
     warnings: list[str] = Field(default_factory=list, description="What the time limit cut short, e.g. a "
                                 "plan that is only the greedy tour because the limit left no room to search")
+
+
+class KeptRoute(BaseModel):
+    agv: NodeId
+    stops: list[NodeId]
+
+
+class KeptPlan(BaseModel):
+    """A plan as the service keeps it: enough to be a baseline, and its totals."""
+
+    plan_id: str
+    routes: list[KeptRoute]
+    totals: Totals
 
 
 class Changes(BaseModel):

@@ -101,6 +101,9 @@ def check_baseline(request: PlanRequest) -> None:
     """A baseline names the request's AGVs, each once; its cargo may be gone (dropped)."""
     if request.baseline is None:
         return
+    if request.baseline.routes is None:  # the service resolves a plan_id before planning
+        raise InvalidRequest("unresolved_baseline", "a baseline by plan_id needs the service's kept plans: "
+                             "give its routes", "baseline.plan_id")
     if request.agvs is None:
         raise InvalidRequest("baseline_without_agvs", "a baseline is a fleet plan: name the agvs", "baseline")
     agvs = {a.id for a in request.agvs}

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from service.config import Settings
 from service.domain.errors import InvalidRequest, NotFound, Overloaded, ServiceError, TooLarge
-from service.domain.schemas import PlanJob, PlanJobRequest, PlanRequest
+from service.domain.schemas import Baseline, BaselineRoute, KeptPlan, PlanJob, PlanJobRequest, PlanRequest, PlanResponse
 from service.planning.estimate import estimate
 from service.planning.planner import Planner, Progress, check_estimate, time_limit_ms
 from service.runtime.admission import Admission
@@ -154,9 +154,39 @@ class Jobs:
             except RefusedDestination as exc:
                 raise InvalidRequest("forbidden_destination", str(exc), "callback.url") from None
 
+    # ---------------------------------------------------------------- kept plans
+
+    def keep(self, response: PlanResponse, tenant: str | None) -> None:
+        """Keep a plan's routes and totals for NAHACO_PLAN_RETENTION_S (baselines by id)."""
+        kept = KeptPlan(plan_id=response.plan_id, routes=[{"agv": r.agv, "stops": r.stops} for r in response.routes],
+                        totals=response.totals)
+        self.store.keep_plan(response.plan_id, tenant, kept.model_dump(mode="json"))
+
+    def kept(self, plan_id: str, tenant: str | None) -> KeptPlan:
+        found = self.store.kept_plan(plan_id)
+        if found is None or found[0] != tenant:
+            raise NotFound("not_found", f"no kept plan {plan_id!r} (plans are kept "
+                           f"{self.settings.plan_retention_s:.0f} s)")
+        plan = found[1]
+        return KeptPlan(plan_id=plan_id, routes=[{"agv": r["agv"], "stops": r["stops"]} for r in plan["routes"]],
+                        totals=plan["totals"])
+
+    def resolve_baseline(self, request: PlanRequest, tenant: str | None) -> PlanRequest:
+        """The request with a baseline given by plan_id replaced by that plan's routes."""
+        b = request.baseline
+        if b is None or b.plan_id is None:
+            return request
+        try:
+            kept = self.kept(b.plan_id, tenant)
+        except NotFound as exc:
+            raise InvalidRequest("unknown_plan", exc.message, "baseline.plan_id") from None
+        routes = [BaselineRoute(agv=r.agv, stops=r.stops) for r in kept.routes]
+        return request.model_copy(update={"baseline": Baseline(routes=routes)})
+
     def submit(self, request: PlanJobRequest, job_id: str | None = None, tenant: str | None = None) -> dict:
         """Check, store and queue a new job (of ``tenant``); refuses (ServiceError) before storing."""
         s = self.settings
+        request = self.resolve_baseline(request, tenant)
         self._purge()
         active = self.store.count_active()
         if active >= s.max_jobs:
@@ -400,5 +430,6 @@ class Jobs:
             return
         self._purged = now
         removed = self.store.purge(now - self.settings.job_retention_s)
+        self.store.purge_plans(now - self.settings.plan_retention_s)
         if removed:
             log.info("deleted %d plan jobs that ended over %.0f s ago", removed, self.settings.job_retention_s)

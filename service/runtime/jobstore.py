@@ -103,6 +103,13 @@ CREATE TABLE IF NOT EXISTS nahaco_webhooks (
     lease_owner TEXT
 );
 CREATE INDEX IF NOT EXISTS nahaco_webhooks_due ON nahaco_webhooks (state, next_at);
+CREATE TABLE IF NOT EXISTS nahaco_plans (
+    id TEXT PRIMARY KEY,
+    tenant TEXT,
+    created DOUBLE PRECISION NOT NULL,
+    plan TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS nahaco_plans_created ON nahaco_plans (created);
 """
 # Columns added after the first release: a store made by it gains them at start.
 _ADDED = {
@@ -176,6 +183,9 @@ class JobStore(Protocol):
     def count(self, status: str | None = None) -> int: ...
     def count_active(self) -> int: ...
     def purge(self, finished_before: float) -> int: ...
+    def keep_plan(self, plan_id: str, tenant: str | None, plan: dict) -> None: ...
+    def kept_plan(self, plan_id: str) -> tuple[str | None, dict] | None: ...
+    def purge_plans(self, before: float) -> int: ...
     def close(self) -> None: ...
 
 
@@ -372,6 +382,28 @@ class SqlStore:
             cur.execute(self._sql(f"DELETE FROM nahaco_job_events WHERE job_id IN ({old})"), (finished_before,))
             cur.execute(self._sql(f"DELETE FROM nahaco_webhooks WHERE job_id IN ({old})"), (finished_before,))
             cur.execute(self._sql(f"DELETE FROM nahaco_jobs WHERE id IN ({old})"), (finished_before,))
+            return int(cur.rowcount)
+
+    # ---------------------------------------------------------------- kept plans
+
+    def keep_plan(self, plan_id: str, tenant: str | None, plan: dict) -> None:
+        """Keep a plan (its routes' stops and totals) for baselines and GET /v1/plans/{id}."""
+        self._rows("INSERT INTO nahaco_plans (id, tenant, created, plan) VALUES (?, ?, ?, ?) "
+                   "ON CONFLICT (id) DO NOTHING", (plan_id, tenant, time.time(), json.dumps(plan)))
+
+    def kept_plan(self, plan_id: str) -> tuple[str | None, dict] | None:
+        """(tenant, plan) of a kept plan, or of a job's plan (its id is the job's)."""
+        rows = self._rows("SELECT tenant, plan FROM nahaco_plans WHERE id = ?", (plan_id,))
+        if rows:
+            return rows[0][0], json.loads(rows[0][1])
+        job = self.get(plan_id)
+        if job is None or job["result"] is None or job["status"] not in FINISHED:
+            return None
+        return job["tenant"], job["result"]
+
+    def purge_plans(self, before: float) -> int:
+        with self._tx() as cur:
+            cur.execute(self._sql("DELETE FROM nahaco_plans WHERE created < ?"), (before,))
             return int(cur.rowcount)
 
     # ---------------------------------------------------------------- events

@@ -179,7 +179,7 @@ class Service:
             self.metrics.rejections.labels(exc.code).inc()
             raise
 
-    async def plan(self, request: PlanRequest, arrival: float | None = None) -> PlanResponse:
+    async def plan(self, request: PlanRequest, arrival: float | None = None, tenant: str | None = None) -> PlanResponse:
         """Admit, queue and plan on the thread pool, so the event loop keeps serving.
 
         The time limit counts from ``arrival`` (default now): the queue wait is spent from
@@ -217,6 +217,8 @@ class Service:
         finally:
             self.admission.release(ticket)
             self._gauges()
+        assert self.jobs is not None
+        await asyncio.to_thread(self.jobs.keep, response, tenant)  # a baseline for the next plan
         m.latency.observe(time.perf_counter() - arrival)
         m.cost.observe(response.totals.cost)
         m.congestion.observe(response.totals.congestion)

@@ -139,3 +139,13 @@ def test_a_paused_worker_that_resumes_writes_nothing(replicas, database):
         assert ids == [f"msg_{job_id}_plan_job.succeeded"], ids
     finally:
         receiver.close()
+
+
+def test_a_plan_kept_by_one_replica_is_the_baseline_on_the_other(replicas):
+    a, b = replicas
+    body = tiny_request(iterations=3, seed=2)
+    body["agvs"] = [{"id": "a1"}, {"id": "a2"}]
+    first = httpx.post(f"{a.base}/v1/plans", json=body, timeout=30).json()
+    assert httpx.get(f"{b.base}/v1/plans/{first['plan_id']}", timeout=10).status_code == 200
+    r = httpx.post(f"{b.base}/v1/plans", json={**body, "baseline": {"plan_id": first["plan_id"]}}, timeout=30)
+    assert r.status_code == 200 and r.json()["changes"]["dropped"] == 0

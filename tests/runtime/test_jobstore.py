@@ -148,6 +148,14 @@ def test_retention_deletes_old_finished_jobs_and_keeps_the_rest(store):
     assert store.get(recent) is not None and store.get(running) is not None
 
 
+def test_plans_are_kept_and_expire(store):
+    store.keep_plan("p1", "east", {"routes": [], "totals": {}})
+    store.keep_plan("p1", "west", {"routes": [1], "totals": {}})  # an id is kept once
+    assert store.kept_plan("p1") == ("east", {"routes": [], "totals": {}})
+    assert store.kept_plan("nope") is None
+    assert store.purge_plans(time.time() + 1) == 1 and store.kept_plan("p1") is None
+
+
 def test_a_sqlite_store_is_held_by_one_process(tmp_path):
     first = SqliteJobStore(tmp_path / "jobs.sqlite3")
     with pytest.raises(StoreLocked, match="another process holds"):

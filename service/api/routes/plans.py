@@ -10,7 +10,7 @@ from service.api.deps import CallerDep, ServiceDep
 from service.api.errors import responses, status_of
 from service.api.idempotency import idempotent
 from service.domain.errors import ServiceError
-from service.domain.schemas import PlanRequest, PlanResponse
+from service.domain.schemas import KeptPlan, PlanRequest, PlanResponse
 from service.planning.view import render
 
 router = APIRouter(prefix="/v1/plans", tags=["plans"])
@@ -48,9 +48,11 @@ async def create_plan(request: Request, service: ServiceDep, tenant: CallerDep,
         svg = wants_svg(request)
 
         async def answer() -> tuple[int, str, dict]:
-            plan = await service.plan(body, arrival=arrival)
+            assert service.jobs is not None
+            request_ = await anyio.to_thread.run_sync(service.jobs.resolve_baseline, body, tenant)
+            plan = await service.plan(request_, arrival=arrival, tenant=tenant)
             if svg:
-                return 200, await anyio.to_thread.run_sync(render, body, plan), {"content-type": SVG}
+                return 200, await anyio.to_thread.run_sync(render, request_, plan), {"content-type": SVG}
             # Sent as it is, not validated again by FastAPI (thousands of leg edges would
             # hold the event loop for 100 ms and more).
             return 200, plan.model_dump_json(by_alias=True), {}
@@ -62,3 +64,11 @@ async def create_plan(request: Request, service: ServiceDep, tenant: CallerDep,
         raise
     service.metrics.requests.labels("200").inc()
     return response
+
+
+@router.get("/{plan_id}", response_model=KeptPlan, responses=responses(401, 404, 422, 500))
+async def get_plan(plan_id: str, service: ServiceDep, tenant: CallerDep) -> KeptPlan:
+    """A plan this service made (kept NAHACO_PLAN_RETENTION_S, a day): its routes' stops and
+    totals, what a later request names as its `baseline.plan_id`."""
+    assert service.jobs is not None
+    return await anyio.to_thread.run_sync(service.jobs.kept, plan_id, tenant)
