@@ -30,7 +30,15 @@ from pathlib import Path
 
 from service.config import Settings
 from service.domain.errors import InvalidRequest, NotFound, Overloaded, ServiceError, TooLarge
-from service.domain.schemas import Baseline, BaselineRoute, KeptPlan, PlanJob, PlanJobRequest, PlanRequest, PlanResponse
+from service.domain.schemas import (
+    Baseline,
+    BaselineRoute,
+    KeptPlan,
+    PlanJob,
+    PlanJobRequest,
+    PlanRequest,
+    PlanResponse,
+)
 from service.planning.estimate import estimate
 from service.planning.planner import Planner, Progress, check_estimate, time_limit_ms
 from service.runtime.admission import Admission
@@ -88,6 +96,8 @@ class Jobs:
                                    workers=s.webhook_workers, per_host=s.webhook_per_host)
         self._cancels: dict[str, threading.Event] = {}  # jobs held by this process
         self._lock = threading.Lock()
+        self._keeper = ThreadPoolExecutor(1, thread_name_prefix="keep-plans")
+        self._unwritten: dict[str, tuple[str | None, dict]] = {}  # kept plans not yet in the store
         self.queue = open_queue(s, store, self.worker, self.run, self._place_free)
         self._purged = 0.0
 
@@ -125,6 +135,7 @@ class Jobs:
         """Stop taking jobs; wait up to ``grace`` s for those planning here."""
         self.queue.stop(grace)
         self.deliverer.close()
+        self._keeper.shutdown(wait=True)  # the plans answered are kept before the store closes
         self.store.close()
 
     # ---------------------------------------------------------------- API
@@ -157,13 +168,31 @@ class Jobs:
     # ---------------------------------------------------------------- kept plans
 
     def keep(self, response: PlanResponse, tenant: str | None) -> None:
-        """Keep a plan's routes and totals for NAHACO_PLAN_RETENTION_S (baselines by id)."""
-        kept = KeptPlan(plan_id=response.plan_id, routes=[{"agv": r.agv, "stops": r.stops} for r in response.routes],
-                        totals=response.totals)
-        self.store.keep_plan(response.plan_id, tenant, kept.model_dump(mode="json"))
+        """Keep a plan's routes and totals for NAHACO_PLAN_RETENTION_S (baselines by id).
+
+        Off the request's path: the plan is kept in memory at once (so a baseline naming it
+        right after the answer finds it here) and written by the keeper thread; the write
+        took 2-3 ms of a 25 ms plan's answer when awaited."""
+        plan = {"plan_id": response.plan_id, "routes": [{"agv": r.agv, "stops": r.stops} for r in response.routes],
+                "totals": response.totals.model_dump(mode="json")}
+        with self._lock:
+            self._unwritten[response.plan_id] = (tenant, plan)
+        self._keeper.submit(self._write_kept, response.plan_id, tenant, plan)
+
+    def _write_kept(self, plan_id: str, tenant: str | None, plan: dict) -> None:
+        try:
+            self.store.keep_plan(plan_id, tenant, plan)
+        except Exception:
+            log.exception("keeping plan %s failed", plan_id)
+        finally:
+            with self._lock:
+                self._unwritten.pop(plan_id, None)
 
     def kept(self, plan_id: str, tenant: str | None) -> KeptPlan:
-        found = self.store.kept_plan(plan_id)
+        with self._lock:
+            found = self._unwritten.get(plan_id)
+        if found is None:
+            found = self.store.kept_plan(plan_id)
         if found is None or found[0] != tenant:
             raise NotFound("not_found", f"no kept plan {plan_id!r} (plans are kept "
                            f"{self.settings.plan_retention_s:.0f} s)")

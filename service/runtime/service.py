@@ -218,7 +218,7 @@ class Service:
             self.admission.release(ticket)
             self._gauges()
         assert self.jobs is not None
-        await asyncio.to_thread(self.jobs.keep, response, tenant)  # a baseline for the next plan
+        self.jobs.keep(response, tenant)  # a baseline for the next plan (written off this path)
         m.latency.observe(time.perf_counter() - arrival)
         m.cost.observe(response.totals.cost)
         m.congestion.observe(response.totals.congestion)
