@@ -94,7 +94,8 @@ class Settings(BaseSettings):
                                     "GET /v1/plans/{id} (a day)")
     webhook_secret: str | None = Field(None, description="Standard Webhooks secret for callbacks without their own")
     secrets_key: str | None = Field(None, description="Fernet key sealing callbacks' own secrets in the job store "
-                                    "(required with PostgreSQL; SQLite makes a key file beside its database)")
+                                    "(required with PostgreSQL; SQLite makes a key file beside its database); "
+                                    "several, comma-separated and the new one first, rotate it")
     webhook_max_seconds: float = Field(60.0, gt=0, description="How long a webhook is retried")
     webhook_allow: str | None = Field(None, description="Comma-separated hosts and CIDR networks callbacks may "
                                       "reach besides public addresses (e.g. 10.1.0.0/16,hooks.internal)")

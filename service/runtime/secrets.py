@@ -5,6 +5,9 @@ The key is ``NAHACO_SECRETS_KEY`` (a Fernet key: ``python -c "from cryptography.
 import Fernet; print(Fernet.generate_key().decode())"``). Several replicas on PostgreSQL
 must share it, so there it is required for callbacks with their own secret; a SQLite
 store (one replica) makes its own key file beside the database on first use.
+
+To rotate the key, give several, comma-separated, the new one first: new secrets are
+sealed with it, and the others still open what they sealed.
 """
 
 from __future__ import annotations
@@ -12,14 +15,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from cryptography.fernet import Fernet, InvalidToken
+from cryptography.fernet import Fernet, InvalidToken, MultiFernet
 
 _PREFIX = "fernet:"
 
 
 class SecretBox:
-    def __init__(self, key: bytes | str):
-        self._fernet = Fernet(key)
+    def __init__(self, keys: bytes | str):
+        text = keys.decode() if isinstance(keys, bytes) else keys
+        self._fernet = MultiFernet([Fernet(k.strip()) for k in text.split(",") if k.strip()])
 
     def seal(self, secret: str) -> str:
         return _PREFIX + self._fernet.encrypt(secret.encode()).decode()

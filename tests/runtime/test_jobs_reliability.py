@@ -301,3 +301,16 @@ def test_replicas_on_postgresql_need_a_shared_key_for_callback_secrets(tmp_path)
                      secrets_key="kq0F3oK0lKbR7r3Xo2x5mN6b8cD9eF1gH2iJ3kL4mN0=")
     box = Jobs._secret_box(keyed)
     assert box.open(box.seal(SECRET)) == SECRET and box.seal(SECRET) != box.seal(SECRET)
+
+
+def test_the_secrets_key_rotates():
+    """New key first: new secrets are sealed with it, and the old key still opens old ones."""
+    from cryptography.fernet import Fernet
+
+    from service.runtime.secrets import SecretBox
+
+    old, new = Fernet.generate_key().decode(), Fernet.generate_key().decode()
+    sealed_before = SecretBox(old).seal(SECRET)
+    rotated = SecretBox(f"{new}, {old}")
+    assert rotated.open(sealed_before) == SECRET
+    assert SecretBox(new).open(rotated.seal(SECRET)) == SECRET and SecretBox(new).open(sealed_before) is None
