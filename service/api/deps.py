@@ -34,7 +34,7 @@ AdminDep = Annotated[None, Depends(require_admin)]
 _bearer = HTTPBearer(auto_error=False, description="An API key of NAHACO_API_KEYS (when the service sets any)")
 
 
-def caller(service: ServiceDep,
+async def caller(service: ServiceDep,
            credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)] = None) -> str | None:
     """The tenant a request comes from: None when the service has no API keys; else the
     tenant of its bearer key (401 without a valid one). Every key is compared, in

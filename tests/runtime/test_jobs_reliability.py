@@ -176,7 +176,10 @@ def test_a_crash_does_not_leave_an_idempotency_key_pending(tmp_path):
     try:
         threading.Thread(target=lambda: _quietly(httpx.post, f"{server.base}/v1/plans", json=body, headers=key,
                                                  timeout=30), daemon=True).start()
-        time.sleep(1.0)
+        deadline = time.time() + 20
+        while "nahaco_plans_in_flight 1.0" not in httpx.get(f"{server.base}/metrics", timeout=5).text:
+            assert time.time() < deadline, "the first keyed plan never started"
+            time.sleep(0.05)  # in flight: its key was claimed before it was admitted
         again = httpx.post(f"{server.base}/v1/plans", json=body, headers=key, timeout=30)
         assert again.status_code == 409  # still being served
         server.proc.send_signal(signal.SIGKILL)

@@ -59,8 +59,9 @@ def test_an_overdue_plan_is_counted_and_readyz_says_503(tmp_path, monkeypatch):
         poster = threading.Thread(target=lambda: answers.append(c.post("/v1/plans", json=body)))
         poster.start()
         try:
-            time.sleep(0.6)
-            r = c.get("/readyz")
+            deadline = time.time() + 10
+            while (r := c.get("/readyz")).status_code == 200 and time.time() < deadline:
+                time.sleep(0.05)  # overdue 0.3 s after its arrival: 0.1 s limit, 0.2 s margin
             assert r.status_code == 503 and r.json()["overdue_plans"] == 1 and "past their deadline" in r.json()["reason"]
             assert "nahaco_planning_threads_overdue 1.0" in c.get("/metrics").text
         finally:
