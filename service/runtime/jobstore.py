@@ -483,9 +483,11 @@ class SqlStore:
 
 
 class SqliteJobStore(SqlStore):
-    """A SQLite file in WAL mode: readers never wait for the writer; one connection per
-    thread (sqlite3 connections do not cross threads). One process holds the file: a
-    second replica on it would take the first's jobs for its own predecessor's."""
+    """A SQLite file in WAL mode. Every statement of the process runs in a transaction
+    under one lock (one writer at a time), so one connection serves every thread: a
+    connection per thread bought no concurrency, and left a file descriptor behind for
+    each of a job's short-lived threads. One process holds the file: a second replica on
+    it would take the first's jobs for its own predecessor's."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -497,12 +499,11 @@ class SqliteJobStore(SqlStore):
             os.close(self._lockfile)
             raise StoreLocked(f"another process holds the job store {self.path}: a SQLite store serves one "
                               "replica (several share a PostgreSQL one)") from None
-        self._local = threading.local()
-        self._conns: list[sqlite3.Connection] = []
-        self._lock = threading.Lock()  # one writer at a time within the process
-        conn = self._conn()
-        conn.execute("PRAGMA journal_mode=WAL")
-        conn.executescript(_SCHEMA.format(serial="INTEGER"))
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(self.path, timeout=30, isolation_level=None, check_same_thread=False)
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.executescript(_SCHEMA.format(serial="INTEGER"))
         with self._tx() as cur:
             self._migrate(cur)
 
@@ -510,20 +511,10 @@ class SqliteJobStore(SqlStore):
         cur.execute(f"PRAGMA table_info({table})")
         return {r[1] for r in cur.fetchall()}
 
-    def _conn(self) -> sqlite3.Connection:
-        conn = getattr(self._local, "conn", None)
-        if conn is None:
-            conn = sqlite3.connect(self.path, timeout=30, isolation_level=None, check_same_thread=False)
-            conn.execute("PRAGMA synchronous=NORMAL")
-            self._local.conn = conn
-            self._conns.append(conn)
-        return conn
-
     @contextmanager
     def _tx(self) -> Iterator[sqlite3.Cursor]:
-        conn = self._conn()
         with self._lock:
-            cur = conn.cursor()
+            cur = self._db.cursor()
             cur.execute("BEGIN IMMEDIATE")
             try:
                 yield cur
@@ -536,12 +527,9 @@ class SqliteJobStore(SqlStore):
 
     def close(self) -> None:
         with self._lock:
-            for conn in self._conns:
-                conn.close()
-            self._conns.clear()
-            self._local = threading.local()
             if self._lockfile >= 0:
-                os.close(self._lockfile)  # releases the lock
+                self._db.close()
+                os.close(self._lockfile)  # releases the file
                 self._lockfile = -1
 
 
