@@ -259,8 +259,8 @@ class Jobs:
             # Queued, or held by a worker whose lease ran out: nobody else will end it.
             if self._end_unheld(job_id):
                 break
-            job = self.get(job_id, tenant)
-            if job["status"] in FINISHED or time.monotonic() >= deadline:
+            job = self.store.get(job_id, ("status",))
+            if job is None or job["status"] in FINISHED or time.monotonic() >= deadline:
                 break
             time.sleep(0.05)
         return self.get(job_id, tenant)
@@ -286,7 +286,7 @@ class Jobs:
             lease = self.store.take(job_id, self.worker, self.settings.job_stalled_s)
             if lease is not None:
                 break
-            job = self.store.get(job_id)
+            job = self.store.get(job_id, ("status", "cancel_requested"))
             if job is None or job["status"] in FINISHED:
                 return
             if job["status"] == "queued" and job["cancel_requested"]:
@@ -428,7 +428,7 @@ class Jobs:
                         cancel.set()
                         return
                     renewed = time.monotonic()
-                job = self.store.get(lease.job_id)
+                job = self.store.get(lease.job_id, ("cancel_requested",))
                 if job is None or job["cancel_requested"]:
                     cancel.set()
             except Exception:  # the store may be briefly away: the lease still has time

@@ -162,7 +162,7 @@ class StoreLocked(RuntimeError):
 
 class JobStore(Protocol):
     def create(self, job: dict) -> None: ...
-    def get(self, job_id: str) -> dict | None: ...
+    def get(self, job_id: str, fields: tuple[str, ...] = JOB_FIELDS) -> dict | None: ...
     def update(self, job_id: str, **fields: Any) -> None: ...
     def claim_next(self, worker: str, lease_s: float) -> Lease | None: ...
     def take(self, job_id: str, worker: str, lease_s: float) -> Lease | None: ...
@@ -177,7 +177,7 @@ class JobStore(Protocol):
     def renew_key(self, key: str, lease_s: float) -> None: ...
     def finish_key(self, key: str, status: int, response: dict) -> None: ...
     def drop_key(self, key: str) -> None: ...
-    def due_deliveries(self, owner: str, lease_s: float, limit: int) -> list[dict]: ...
+    def due_deliveries(self, limit: int) -> list[dict]: ...
     def lease_delivery(self, delivery_id: int, owner: str, lease_s: float) -> bool: ...
     def record_delivery(self, delivery_id: int, owner: str, attempts: int, state: str, next_at: float) -> bool: ...
     def count(self, status: str | None = None) -> int: ...
@@ -217,12 +217,13 @@ class SqlStore:
                     cur.execute(f"ALTER TABLE {table} ADD COLUMN {name} {kind}")
 
     @staticmethod
-    def _decode(row: tuple) -> dict:
-        job = dict(zip(JOB_FIELDS, row))
-        for k in _JSON_FIELDS:
+    def _decode(row: tuple, fields: tuple[str, ...] = JOB_FIELDS) -> dict:
+        job = dict(zip(fields, row))
+        for k in _JSON_FIELDS & job.keys():
             if job[k] is not None:
                 job[k] = json.loads(job[k])
-        job["cancel_requested"] = bool(job["cancel_requested"])
+        if "cancel_requested" in job:
+            job["cancel_requested"] = bool(job["cancel_requested"])
         return job
 
     @staticmethod
@@ -251,9 +252,14 @@ class SqlStore:
                                   f"VALUES ({', '.join('?' * len(JOB_FIELDS))})"), values)
             self._event(cur, job["id"], "status", {"status": job["status"]})
 
-    def get(self, job_id: str) -> dict | None:
-        rows = self._rows(f"SELECT {', '.join(JOB_FIELDS)} FROM nahaco_jobs WHERE id = ?", (job_id,))
-        return self._decode(rows[0]) if rows else None
+    def get(self, job_id: str, fields: tuple[str, ...] = JOB_FIELDS) -> dict | None:
+        """The job, or only ``fields`` of it: the loops that poll a job read a flag, not its
+        request and best plan (megabytes for a large one), four times a second."""
+        unknown = set(fields) - set(JOB_FIELDS)
+        if unknown:
+            raise ValueError(f"no job fields {sorted(unknown)}")
+        rows = self._rows(f"SELECT {', '.join(fields)} FROM nahaco_jobs WHERE id = ?", (job_id,))
+        return self._decode(rows[0], fields) if rows else None
 
     def update(self, job_id: str, **fields: Any) -> None:
         """Unfenced fields a job's owner is not the only writer of (cancel_requested,
@@ -420,7 +426,7 @@ class SqlStore:
 
     # ---------------------------------------------------------------- webhook outbox
 
-    def due_deliveries(self, owner: str, lease_s: float, limit: int) -> list[dict]:
+    def due_deliveries(self, limit: int) -> list[dict]:
         """Webhooks due now and held by no live lease, oldest first (not yet leased)."""
         now = time.time()
         rows = self._rows(f"SELECT {', '.join(_OUTBOX_FIELDS)} FROM nahaco_webhooks WHERE state = 'pending' "

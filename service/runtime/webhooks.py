@@ -104,7 +104,7 @@ class Deliverer:
             free = self.workers - sum(self._busy.values())
         if free <= 0:
             return
-        for row in self.store.due_deliveries(self.owner, self.lease_s, 4 * self.workers):
+        for row in self.store.due_deliveries(4 * self.workers):
             host = (urlsplit(row["url"]).hostname or "").lower()
             with self._lock:
                 if free <= 0 or self._busy[host] >= self.per_host:
@@ -129,7 +129,7 @@ class Deliverer:
             self._wake.set()
 
     def _send(self, row: dict) -> None:
-        job = self.store.get(row["job_id"])
+        job = self.store.get(row["job_id"], ("callback",))
         attempts = row["attempts"] + 1
         status, error, final = None, None, False
         secret = self.secret_of(job) if job is not None else None

@@ -54,7 +54,7 @@ def test_a_job_runs_through_its_states(store):
     assert store.end(job_id, "succeeded", {"result": None}, lease=lease, notice=_notice)
     assert store.get(job_id)["status"] == "succeeded" and store.count_active() == 0
     assert _statuses(store, job_id) == ["queued", "waiting", "running", "succeeded"]
-    (row,) = store.due_deliveries("d", 10, 10)
+    (row,) = store.due_deliveries(10)
     assert (row["msg_id"], row["event_type"]) == (f"msg_{job_id}_plan_job.succeeded", "plan_job.succeeded")
 
 
@@ -75,7 +75,7 @@ def test_a_worker_that_lost_its_lease_writes_nothing(store):
     assert store.advance(b, "running", 10)
     assert store.end(job_id, "succeeded", {"result": None}, lease=b, notice=_notice)
     assert not store.end(job_id, "failed", {}, lease=b, notice=_notice)  # ended once
-    assert _statuses(store, job_id).count("succeeded") == 1 and len(store.due_deliveries("d", 10, 10)) == 1
+    assert _statuses(store, job_id).count("succeeded") == 1 and len(store.due_deliveries(10)) == 1
     assert store.get(job_id)["worker"] == "B"
 
 
@@ -126,14 +126,14 @@ def test_a_pending_idempotency_key_is_taken_over_once_its_lease_runs_out(store):
 def test_a_delivery_is_leased_to_one_sender_at_a_time(store):
     job_id = _job(store)
     store.end(job_id, "cancelled", {}, notice=_notice)
-    (row,) = store.due_deliveries("a", 10, 10)
+    (row,) = store.due_deliveries(10)
     assert store.lease_delivery(row["id"], "a", 0.2)
-    assert not store.lease_delivery(row["id"], "b", 10) and store.due_deliveries("b", 10, 10) == []
+    assert not store.lease_delivery(row["id"], "b", 10) and store.due_deliveries(10) == []
     time.sleep(0.3)  # a died mid-attempt
     assert store.lease_delivery(row["id"], "b", 10)
     assert not store.record_delivery(row["id"], "a", 1, "delivered", time.time())
     assert store.record_delivery(row["id"], "b", 1, "delivered", time.time())
-    assert store.due_deliveries("c", 10, 10) == []
+    assert store.due_deliveries(10) == []
 
 
 def test_retention_deletes_old_finished_jobs_and_keeps_the_rest(store):
