@@ -68,13 +68,16 @@ class Settings(BaseSettings):
     # +0.05-0.06% in twice the time.
     converge_iterations_asymmetric: int = Field(8, ge=1)
     converge_share_asymmetric: float = Field(0.5, gt=0, lt=1)
-    # Fleets converge by work, not by a quiet spell: their annealing cools over
-    # max(fleet_converge_min_steps, fleet_converge_steps_per_pair * n^2) ruin-and-recreate
-    # steps for n cargo, or over the time limit where that comes first, and stops when the
-    # cooling is done. A quiet spell of 10 iterations had stopped 300-cargo fleets at
-    # 20-50% of their limit, still hot, 1-2% above the same search run to its limit.
-    fleet_converge_steps_per_pair: float = Field(3.0, gt=0)
-    fleet_converge_min_steps: int = Field(10_000, ge=1)
+    # Fleets converge by work, not by a quiet spell (service.aco.stop.Coolings): their
+    # annealing cools over max(fleet_converge_min_steps, fleet_converge_steps_per_pair *
+    # n^2) ruin-and-recreate steps for n cargo, then over twice as many, and so on, until a
+    # cooling takes less than fleet_converge_tolerance off the best cost (or the time
+    # limit ends one). A quiet spell of 10 iterations had stopped 300-cargo fleets at
+    # 20-50% of their limit, still hot; one cooling of 3 n^2 steps, 100-cargo fleets
+    # 0.3-1% above the same search run to its limit.
+    fleet_converge_steps_per_pair: float = Field(1.5, gt=0)
+    fleet_converge_min_steps: int = Field(5_000, ge=1)
+    fleet_converge_tolerance: float = Field(1e-3, ge=0)
 
     # Plan jobs.
     data_dir: Path = Field(Path("~/.local/share/nahaco"), description="Where the default job store lives")

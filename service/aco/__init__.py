@@ -3,9 +3,9 @@
 from service.aco.colony import ColonyParams, Result, solve, solve_ils, symmetric_costs
 from service.aco.stop import (
     Cancelled,
+    Coolings,
     MaxIterations,
     MaxRuntime,
-    MaxWork,
     MultipleCriteria,
     NoImprovement,
     StoppingCriterion,
@@ -14,9 +14,9 @@ from service.aco.stop import (
 __all__ = [
     "Cancelled",
     "ColonyParams",
+    "Coolings",
     "MaxIterations",
     "MaxRuntime",
-    "MaxWork",
     "MultipleCriteria",
     "NoImprovement",
     "Result",

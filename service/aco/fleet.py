@@ -45,7 +45,8 @@ class FleetParams:
     neighbours: int = 20  # granular local-search neighbourhood
     local_search: bool = True
     ls_ants: int = 1  # best ants of each iteration that get local search
-    chain: int = 3000  # ruin-and-recreate steps per iteration (run in timed chunks)
+    chain: int = 3000  # ruin-and-recreate steps per iteration at least (run in timed chunks)
+    ant_share: float = 0.1  # ... and more, so that the ants take at most this share of an iteration
     avg_removed: float = 10.0  # SISR c-bar: customers removed per step on average
     max_string: int = 10  # SISR L-max
     blink: float = 0.01  # SISR blink rate of recreate
@@ -61,6 +62,8 @@ class FleetParams:
             raise ValueError(f"rho must be in (0, 1), got {self.rho}")
         if self.candidates < 1 or self.neighbours < 1:
             raise ValueError(f"candidates and neighbours must be >= 1, got {self.candidates}, {self.neighbours}")
+        if not 0.0 < self.ant_share <= 1.0:
+            raise ValueError(f"ant_share must be in (0, 1], got {self.ant_share}")
         if not 0.0 <= self.blink < 1.0:
             raise ValueError(f"blink must be in [0, 1), got {self.blink}")
         if self.t_start < 0 or self.t_end < 0:
@@ -166,9 +169,11 @@ def solve_fleet(
         copy_sol(best, cur)
         have_best = True
     stale = iteration = 0
+    pace = _Pace()
     while True:
         iteration += 1
         # Eq. 2: ants build plans on tau * eta^beta; the best descend.
+        t_ants = time.perf_counter()
         for ant in ants:
             clear(data, ant)
             construct(data, ant, scratch, tau, eta_b, cand, custs, int(rng.integers(2**31)))
@@ -178,6 +183,7 @@ def solve_fleet(
             for ant in ants[: params.ls_ants]:
                 local_search(data, ant, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             ants.sort(key=_ordered)
+        t_ants = time.perf_counter() - t_ants
         it_best = ants[0]
         if not have_best or _ordered(it_best) < _ordered(cur):
             copy_sol(it_best, cur)
@@ -186,7 +192,11 @@ def solve_fleet(
             have_best = True
         before = _ordered(best)
         if params.local_search and params.chain > 0:
-            _anneal(data, cur, best, save, scratch, adj, custs, params, schedule, stop, rng)
+            # After the first iterations the annealing's plan is far better than any ant's,
+            # and an ant's local search from scratch costs as much as thousands of steps:
+            # the chain grows so that the ants keep a bounded share of the time.
+            steps = max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
+            _anneal(data, cur, best, save, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
             local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
@@ -222,8 +232,19 @@ def solve_fleet(
 _CHUNK_SECONDS = 0.01
 
 
-def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, schedule, stop, rng) -> None:
-    """``params.chain`` ruin-and-recreate steps in timed chunks, cooling with progress.
+class _Pace:
+    """The measured time of one ruin-and-recreate step (the last chunk's)."""
+
+    def __init__(self) -> None:
+        self.step_time = 0.0
+
+    def steps_in(self, seconds: float) -> int:
+        return int(seconds / self.step_time) if self.step_time > 0 else 0
+
+
+def _anneal(data, cur, best, save, scratch, adj, custs, chain: int, params: FleetParams, schedule, stop, rng,
+            pace: _Pace) -> None:
+    """``chain`` ruin-and-recreate steps in timed chunks, cooling with progress.
 
     The chunks share one random stream and the temperature follows ``schedule``, so
     where the chunks fall changes nothing when the schedule counts iterations."""
@@ -232,9 +253,9 @@ def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, sch
     t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
     temperature = lambda f: t0 * (t1 / t0) ** min(1.0, f) if t0 > 0 else 0.0  # noqa: E731
     done, chunk, seed = 0, 16, int(rng.integers(2**31))
-    while done < params.chain and progress(stop) < 1.0:
+    while done < chain and progress(stop) < 1.0:
         frac = schedule()
-        steps = min(chunk, params.chain - done)
+        steps = min(chunk, chain - done)
         t = time.perf_counter()
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
@@ -242,8 +263,8 @@ def _anneal(data, cur, best, save, scratch, adj, custs, params: FleetParams, sch
             params.max_string, params.blink, seed,
         )
         seed = -1  # later chunks continue the stream
-        step_time = (time.perf_counter() - t) / steps
-        chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(step_time, 1e-7))))
+        pace.step_time = (time.perf_counter() - t) / steps
+        chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(pace.step_time, 1e-7))))
         done += steps
         count_work(stop, steps)
 

@@ -20,7 +20,7 @@ def remaining(stop: StoppingCriterion) -> float:
 
 def count_work(stop: StoppingCriterion, steps: int) -> None:
     """Tell ``stop`` that the search did ``steps`` more units of work (criteria that
-    count work, :class:`MaxWork`, hear of it; the others ignore it)."""
+    count work, :class:`Coolings`, hear of it; the others ignore it)."""
     add = getattr(stop, "add_work", None)
     if add is not None:
         add(steps)
@@ -114,35 +114,64 @@ class NoImprovement:
         return self.converged
 
 
-class MaxWork:
-    """Stop once the search has done ``steps`` units of work (the fleet colony counts its
-    ruin-and-recreate steps), told through :func:`count_work`.
+class Coolings:
+    """Stop once a cooling of the annealing no longer pays: the fleet colony's convergence.
 
-    Its progress is the share done, so an annealing schedule that reads the criteria's
-    progress (the largest of them) cools over whichever runs out first, the clock or the
-    work: a search whose work horizon is shorter than its time limit finishes a whole
-    cooling and stops, converged, and one whose limit is shorter cools over the limit as
-    before. Counting work, not time, makes the stop the same on any machine.
+    The search's work (ruin-and-recreate steps, told through :func:`count_work`) runs in
+    coolings: the first of ``first`` steps, each later one ``growth`` times the last.
+    Progress is the share of the current cooling done, so an annealing schedule that reads
+    the criteria's progress (the largest of them) heats again at each cooling's start and
+    is cold at its end, and where the clock's share is the larger the clock paces it: a
+    cooling that cannot end before the time limit ends with it. After ``min_coolings``, a
+    cooling that took less than ``tolerance`` (relative) off the best cost ends the search.
+
+    One cooling of a fixed length ended 100-cargo fleets 0.3-1% above the same search run
+    to its 2 s limit, and CVRPLIB X instances of 100-200 customers at 5-20% of a 5 s limit
+    (bench/RESULTS.md): what one cooling reaches says little of what a longer one would,
+    and a second cooling that finds nothing better says much more. Counting work, not time,
+    makes the stop the same on any machine.
     """
 
-    def __init__(self, steps: int):
-        if steps < 1:
-            raise ValueError(f"steps must be >= 1, got {steps}")
-        self.steps = steps
+    def __init__(self, first: int, growth: float = 2.0, tolerance: float = 1e-3, min_coolings: int = 2):
+        if first < 1 or growth < 1.0 or tolerance < 0 or min_coolings < 1:
+            raise ValueError(f"need first >= 1, growth >= 1, tolerance >= 0, min_coolings >= 1, got "
+                             f"{first}, {growth}, {tolerance}, {min_coolings}")
+        self.growth, self.tolerance, self.min_coolings = growth, tolerance, min_coolings
         self.done = 0
+        self.coolings = 0  # finished
+        self._from, self._length = 0, float(first)
+        self._best_before = float("inf")
+        self.converged = False
 
     def add_work(self, steps: int) -> None:
         self.done += steps
 
-    @property
-    def converged(self) -> bool:
-        return self.done >= self.steps
-
     def __call__(self, best_cost: float) -> bool:
-        return self.converged
+        if self.converged:
+            return True
+        if self.done - self._from < self._length:
+            return False
+        self.coolings += 1
+        gain = 1.0 if self._best_before == float("inf") else \
+            (self._best_before - best_cost) / max(abs(self._best_before), 1e-12)
+        if self.coolings >= self.min_coolings and gain < self.tolerance:
+            self.converged = True
+            return True
+        self._from, self._length = self.done, self._length * self.growth
+        self._best_before = best_cost
+        return False
+
+    def first_progress(self) -> float:
+        """How far the first cooling is (1 once it is done): what a search's phases follow."""
+        return 1.0 if self.coolings else self.progress()
+
+    def rebase(self) -> None:
+        """The search's costs change (a new phase prices the legs anew): the current
+        cooling's gain cannot be measured, so it does not end the search."""
+        self._best_before = float("inf")
 
     def progress(self) -> float:
-        return self.done / self.steps
+        return min(1.0, (self.done - self._from) / self._length)
 
 
 class Cancelled:

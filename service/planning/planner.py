@@ -19,10 +19,10 @@ import numpy as np
 
 from service.aco import (
     Cancelled,
+    Coolings,
     ColonyParams,
     MaxIterations,
     MaxRuntime,
-    MaxWork,
     MultipleCriteria,
     NoImprovement,
     Result,
@@ -56,6 +56,15 @@ _FLEET_REROUTE_SHARE = 0.95
 # on leg costs re-priced by the flows of the plans so far (fleet.CongestionPrices): static
 # costs until 0.2, then eight phases. Tuned on the fleet families' tuning seeds.
 _FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+
+
+def _first_cooling(stop: MultipleCriteria, schedule: Callable[[], float]) -> Callable[[], float]:
+    """``schedule``, but over the first of a converging search's coolings only (1 after it):
+    the phases of a fleet search all lie in its first cooling, or in its time limit."""
+    coolings = [c for c in stop.criteria if isinstance(c, Coolings)]
+    if not coolings:
+        return schedule
+    return lambda: max(schedule() if coolings[0].coolings == 0 else 1.0, 0.0)
 
 
 class _Phase:
@@ -184,7 +193,7 @@ class Planner:
             if opts.iterations is not None:
                 criteria.append(MaxIterations(opts.iterations))
             if converging and fleet_plan:
-                criteria.append(MaxWork(fleet_horizon(self.settings, len(request.cargo))))
+                criteria.append(fleet_coolings(self.settings, len(request.cargo)))
             elif converging:
                 k, f = converge_rule(self.settings, problem.cost)
                 criteria.append(NoImprovement(k, f, start=start))
@@ -307,7 +316,11 @@ class Planner:
         best = None  # ((unserved priority, cost), routes, unserved)
         plans = warm_start(request, data, moving)  # the baseline, where there is one
         for phase, until in enumerate(bounds):
-            phase_stop = stop if until is None else _Phase(stop, schedule, until)
+            phase_stop = stop if until is None else _Phase(stop, _first_cooling(stop, schedule), until)
+            if phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
+                for c in stop.criteria:
+                    if isinstance(c, Coolings):
+                        c.rebase()
             result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
                                  seed=seed + phase, schedule=schedule,
                                  observer=observe if heard is not None else None, initial=plans)
@@ -355,14 +368,15 @@ def converge_rule(settings: Settings, cost: np.ndarray) -> tuple[int, float]:
     return converge_patience(k, cost.shape[0], s.converge_stops_per_iteration), share
 
 
-def fleet_horizon(settings: Settings, n_cargo: int) -> int:
-    """Ruin-and-recreate steps a converging fleet search of ``n_cargo`` cargo cools over.
+def fleet_coolings(settings: Settings, n_cargo: int) -> Coolings:
+    """The convergence stop of a fleet search of ``n_cargo`` cargo (:class:`Coolings`).
 
-    Quadratic in the cargo, as a step's recreate scans every route: 20 cargo take 10,000
-    steps (a 140 ms request), 100 cargo on 8 AGVs 30,000 (0.75 s), and from about 200
-    cargo the horizon outlasts a 5 s limit, which then paces the search alone."""
+    Its first cooling is quadratic in the cargo, as a step's recreate scans every route:
+    20 cargo take 5,000 steps, 100 cargo 15,000; later coolings double, until one takes
+    less than ``fleet_converge_tolerance`` off the best cost."""
     s = settings
-    return max(s.fleet_converge_min_steps, math.ceil(s.fleet_converge_steps_per_pair * n_cargo * n_cargo))
+    first = max(s.fleet_converge_min_steps, math.ceil(s.fleet_converge_steps_per_pair * n_cargo * n_cargo))
+    return Coolings(first, growth=2.0, tolerance=s.fleet_converge_tolerance)
 
 
 def time_limit_ms(settings: Settings, request: PlanRequest) -> int | None:
@@ -432,7 +446,7 @@ def _stopped_by(result: Result | None, iterations: int | None, criteria: Multipl
     done = result.iterations if result is not None else done
     if iterations is not None and done >= iterations:
         return "iterations"
-    if any(isinstance(c, (NoImprovement, MaxWork)) and c.converged for c in criteria.criteria):
+    if any(isinstance(c, (NoImprovement, Coolings)) and c.converged for c in criteria.criteria):
         return "converged"
     return "time_limit"
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from service.aco import MaxIterations, MultipleCriteria, NoImprovement
 from service.aco.stop import MaxRuntime, progress
 
@@ -31,15 +33,32 @@ def test_multiple_criteria_report_the_largest_progress():
     assert 0.25 <= progress(stop) < 0.26
 
 
-def test_max_work_counts_what_it_is_told_through_every_wrapper():
-    """MaxWork hears of work through MultipleCriteria; its progress paces a schedule."""
-    from service.aco import MaxWork
+def test_coolings_count_what_they_are_told_and_stop_when_one_gains_too_little():
+    """Coolings hear of work through MultipleCriteria; progress is the share of the current
+    cooling (it starts again at 0 when the next, twice as long, begins), and a cooling that
+    took less than the tolerance off the best cost ends the search."""
+    from service.aco import Coolings
     from service.aco.stop import count_work
 
-    work = MaxWork(100)
+    work = Coolings(100, growth=2.0, tolerance=0.01)
     stop = MultipleCriteria([MaxRuntime(1000.0), work])
     count_work(stop, 40)
-    assert not stop(1.0) and 0.4 <= progress(stop) < 0.41
+    assert not stop(10.0) and 0.4 <= progress(stop) < 0.41
     count_work(MaxRuntime(1.0), 10)  # criteria that count no work ignore it
     count_work(stop, 60)
-    assert stop(1.0) and work.converged and progress(stop) == 1.0
+    assert not stop(10.0) and work.coolings == 1 and work.progress() == 0.0  # the first always goes on
+    count_work(stop, 200)
+    assert not stop(9.0) and work.coolings == 2  # 10% better: a third, of 400 steps
+    count_work(stop, 399)
+    assert not stop(9.0) and 0.99 < progress(stop) < 1.0
+    count_work(stop, 1)
+    assert stop(8.95) and work.converged and work.coolings == 3  # 0.6% better: converged
+    assert stop(1.0)  # and stays so
+
+
+def test_coolings_refuse_bad_settings():
+    from service.aco import Coolings
+
+    for bad in ({"first": 0}, {"first": 10, "growth": 0.5}, {"first": 10, "tolerance": -1.0}):
+        with pytest.raises(ValueError):
+            Coolings(**bad)

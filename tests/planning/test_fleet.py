@@ -277,15 +277,16 @@ def test_convergence_can_be_switched_off(planner):
 
 
 def test_a_converging_fleet_search_stops_by_work_not_by_a_quiet_spell(planner, monkeypatch):
-    """The fleet's stop is its annealing's work horizon: a long limit does not keep a small
-    search running, and a larger horizon searches on."""
-    from service.planning.planner import fleet_horizon
+    """The fleet's stop is its annealing's coolings: a long limit does not keep a small
+    search running, and a longer first cooling searches on."""
+    from service.planning.planner import fleet_coolings
 
     body = fleet_request(40, 4, 3, solver={"time_limit_ms": 20_000, "seed": 5})
     first = plan(planner, body)
     check_plan(body, first)
     assert first["solver"]["stopped_by"] == "converged" and first["solver"]["elapsed_ms"] < 5_000
-    assert fleet_horizon(planner.settings, 20) == 10_000 and fleet_horizon(planner.settings, 100) == 30_000
+    assert fleet_coolings(planner.settings, 20).progress() == 0.0
+    assert fleet_coolings(planner.settings, 100)._length == 15_000
     monkeypatch.setattr(planner.settings, "fleet_converge_min_steps", 100_000)
     longer = plan(planner, body)
     assert longer["solver"]["iterations"] > first["solver"]["iterations"]
