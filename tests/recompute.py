@@ -54,7 +54,8 @@ def check_plan(req: dict, resp: dict) -> None:
     metric = _metric(req)
     graph = metric == "graph"
     clock = ("service_time" in req.get("cost_model", {}) or any("service_time" in c for c in req["cargo"])
-             or "duration" in (req.get("matrix") or {}))
+             or "duration" in (req.get("matrix") or {}) or any(c.get("window") for c in req["cargo"])
+             or any(a.get("shift") for a in agvs.values()))
 
     # Every cargo exactly once: on a route or unassigned.
     served = [s for r in resp["routes"] for s in r["stops"] + r.get("on_board", [])]
@@ -175,7 +176,8 @@ def check_plan(req: dict, resp: dict) -> None:
         assert totals[key] == approx(sum(r[key] for r in resp["routes"]))
     if clock:
         assert totals["makespan"] == approx(max(r["end_time"] for r in resp["routes"]))
-        assert totals["wait"] == 0.0 and totals["lateness"] == 0.0
+        assert totals["wait"] == approx(sum(v["wait"] for r in resp["routes"] for v in r["visits"]))
+        assert totals["lateness"] == 0.0  # windows are hard
     else:
         assert not {"makespan", "wait", "lateness"} & set(totals), "no clock: no times"
     assert totals["agvs_used"] == len(resp["routes"])
@@ -207,18 +209,25 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
         return leg["distance"] / cm["speed"] + con
 
     carried = [cargo[c] for c in route.get("on_board", [])]
-    now, delay = 0.0, 0.0
+    shift = next((a.get("shift") for a in req.get("agvs") or [] if a["id"] == route["agv"]), None) or {}
+    now, delay = shift.get("start", 0.0), 0.0
     weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
-    assert route["start_time"] == 0.0 and [v["cargo"] for v in route["visits"]] == route["stops"]
+    assert route["start_time"] == now and [v["cargo"] for v in route["visits"]] == route["stops"]
     for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):
         c = cargo[visit["cargo"]]
         now += travel(leg)
         delay += leg["induced_congestion"]
         weight, size = weight + c.get("weight", 0.0), size + c.get("size", 0.0)
         service = c.get("service_time", req.get("cost_model", {}).get("service_time", 0.0))
-        assert visit["kind"] == "pick" and visit["arrival"] == approx(now) and visit["wait"] == 0.0
-        assert visit["start"] == approx(now) and visit["departure"] == approx(now + service)
+        window = c.get("window") or {}
+        start = max(now, window.get("ready", 0.0))  # an early AGV waits for the window
+        if window.get("due") is not None:
+            assert start <= window["due"] + 1e-9, f"{visit['cargo']!r} starts after its window's due"
+        assert visit["kind"] == "pick" and visit["arrival"] == approx(now) and visit["wait"] == approx(start - now)
+        assert visit["start"] == approx(start) and visit["departure"] == approx(start + service)
         assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
         assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": len(carried) + k + 1}
-        now += service
+        now = start + service
     assert route["end_time"] == approx(now + travel(route["legs"][-1]))
+    if shift.get("end") is not None:
+        assert route["end_time"] <= shift["end"] + 1e-9, "back after its shift's end"

@@ -7,6 +7,9 @@ by the backward prefix sums), and moving u into an empty route. Every move check
 each vehicle's capacity (weight, size, items) and distance limit, and is priced by its
 exact change of the plan cost from prefix sums (:mod:`service.aco.routes`).
 
+Where time windows or shifts bind, every move and insertion also keeps each route on
+time, from the earliest and latest service starts of :mod:`service.aco.routes`.
+
 Ruin and recreate follows SISR (Christiaens & Vanden Berghe 2020): remove strings of
 adjacent customers from a few routes near a random seed customer, reinsert every
 removed or unserved customer at its cheapest feasible place (with blinks), and
@@ -24,11 +27,15 @@ from service.aco.routes import (
     c,
     copy_sol,
     dd,
+    arrive,
     fits,
     inline,
+    joins,
     kernel,
+    on_time,
     plan_cost,
     refresh,
+    walk,
 )
 
 # ------------------------------------------------------------------ moves
@@ -72,6 +79,8 @@ def relocate(d, s, u, v):  # pragma: no cover
         return False
     if delta > -EPS:
         return False
+    if d.timed[0] and not _relocate_on_time(d, s, u, v, pu, x, y, ru != rv):
+        return False
     s.succ[pu] = x
     s.pred[x] = pu
     s.succ[v] = u
@@ -81,6 +90,43 @@ def relocate(d, s, u, v):  # pragma: no cover
     s.route[u] = rv
     _commit(d, s, ru, rv)
     return True
+
+
+@kernel
+def _relocate_on_time(d, s, u, v, pu, x, y, apart):  # pragma: no cover
+    """Is the plan on time with u moved from between pu and x to between v and y?"""
+    if apart:
+        if not joins(d, s, s.ts[pu], pu, x):
+            return False
+        tu = arrive(d, s.ts[v], v, u)
+        return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
+    if s.pos[v] < s.pos[u]:  # ... v, u, y .. pu, x ...
+        tu = arrive(d, s.ts[v], v, u)
+        if tu > d.due[u] + EPS:
+            return False
+        return joins(d, s, walk(d, s, tu, u, y, pu, False), pu, x)
+    t = walk(d, s, s.ts[pu], pu, x, v, False)  # ... pu, x .. v, u, y ...
+    tu = arrive(d, t, v, u)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
+
+
+@kernel
+def _swap_on_time(d, s, u, v):  # pragma: no cover
+    """Is the plan on time with customers u and v (not adjacent) exchanged?"""
+    pu, x, pv, y = s.pred[u], s.succ[u], s.pred[v], s.succ[v]
+    if s.route[u] != s.route[v]:
+        tv = arrive(d, s.ts[pu], pu, v)
+        tu = arrive(d, s.ts[pv], pv, u)
+        return (tv <= d.due[v] + EPS and joins(d, s, tv, v, x)
+                and tu <= d.due[u] + EPS and joins(d, s, tu, u, y))
+    if s.pos[u] > s.pos[v]:
+        u, v, pu, x, pv, y = v, u, pv, y, pu, x
+    tv = arrive(d, s.ts[pu], pu, v)  # ... pu, v, x .. pv, u, y ...
+    if tv > d.due[v] + EPS:
+        return False
+    t = walk(d, s, tv, v, x, pv, False)
+    tu = arrive(d, t, pv, u)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
 
 
 @inline
@@ -111,6 +157,8 @@ def swap(d, s, u, v):  # pragma: no cover
     elif not _dist_ok(d, s, ru, du + dv):
         return False
     if delta > -EPS:
+        return False
+    if d.timed[0] and not _swap_on_time(d, s, u, v):
         return False
     s.succ[pu] = v
     s.pred[v] = pu
@@ -171,6 +219,8 @@ def two_opt_star(d, s, a, b):  # pragma: no cover
     delta = new_a + new_b - s.rcost[ra] - s.rcost[rb]
     if delta > -EPS:
         return False
+    if d.timed[0] and not (_tail_on_time(d, s, a, xb, lb, ea, empty_b) and _tail_on_time(d, s, b, xa, la, eb, empty_a)):
+        return False
     if empty_b:
         s.succ[a] = ea
         s.pred[ea] = a
@@ -189,6 +239,18 @@ def two_opt_star(d, s, a, b):  # pragma: no cover
         s.pred[eb] = la
     _commit(d, s, ra, rb)
     return True
+
+
+@kernel
+def _tail_on_time(d, s, a, first, last, end, empty):  # pragma: no cover
+    """Is a's route on time with its tail after a replaced by first..last (another route's
+    tail, its nodes' latest starts counted to that route's end) then ``end``?"""
+    if empty:
+        return joins(d, s, s.ts[a], a, end)
+    other_end = s.succ[last]
+    if d.loc[other_end] == d.loc[end] and d.due[other_end] == d.due[end]:
+        return joins(d, s, s.ts[a], a, first)  # the same end: the tail's latest starts hold
+    return joins(d, s, walk(d, s, s.ts[a], a, first, last, False), last, end)
 
 
 @kernel
@@ -225,6 +287,8 @@ def two_opt(d, s, u, v):  # pragma: no cover
     if not _dist_ok(d, s, r, extra):
         return False
     if delta > -EPS:
+        return False
+    if d.timed[0] and not joins(d, s, walk(d, s, s.ts[u], u, v, x, True), x, y):
         return False
     _reverse_run(s, x, v)
     _commit(d, s, r, r)
@@ -288,6 +352,8 @@ def or_opt(d, s, u, length, v, rev):  # pragma: no cover
         return False
     if delta > -EPS:
         return False
+    if d.timed[0] and not _or_opt_on_time(d, s, u, z, v, y, first, last, rev, ru != rv):
+        return False
     # Unlink the chain, then link it after v.
     s.succ[pu] = nz
     s.pred[nz] = pu
@@ -314,6 +380,25 @@ def or_opt(d, s, u, length, v, rev):  # pragma: no cover
         x = s.succ[x]
     _commit(d, s, ru, rv)
     return True
+
+
+@kernel
+def _or_opt_on_time(d, s, u, z, v, y, first, last, rev, apart):  # pragma: no cover
+    """Is the plan on time with the chain u..z moved to just after v (``first`` .. ``last``
+    in its new order, ``rev``: reversed), before y?"""
+    pu = s.pred[u]
+    nz = s.succ[z]
+    if apart:
+        if not joins(d, s, s.ts[pu], pu, nz):
+            return False
+        return joins(d, s, walk(d, s, s.ts[v], v, first, last, rev), last, y)
+    if v == pu:  # reversed in place: ... pu, z .. u, nz ...
+        return joins(d, s, walk(d, s, s.ts[pu], pu, z, u, True), u, nz)
+    if s.pos[v] < s.pos[u]:  # ... v, chain, y .. pu, nz ...
+        t = walk(d, s, s.ts[v], v, first, last, rev)
+        return joins(d, s, walk(d, s, t, last, y, pu, False), pu, nz)
+    t = walk(d, s, s.ts[pu], pu, nz, v, False)  # ... pu, nz .. v, chain, y ...
+    return joins(d, s, walk(d, s, t, v, first, last, rev), last, y)
 
 
 @kernel
@@ -421,6 +506,7 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     w2 = d.demand[lx, 2]
     best = -1
     best_delta = np.inf
+    timed = d.timed[0]
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = _blink_gap(log_keep)
     for r in range(d.v_cap.shape[0]):
@@ -439,7 +525,7 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
             if delta < best_delta and (
                 not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
-            ):
+            ) and (not timed or _fits_between(d, s, a, x, b)):
                 best_delta = delta
                 best = a
             a = b
@@ -450,10 +536,18 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             continue
         b = a + 1
         delta = c(d, a, x) + c(d, x, b)
-        if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)):
+        if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
+                not timed or _fits_between(d, s, a, x, b)):
             best_delta = delta
             best = a
     return best, best_delta
+
+
+@inline
+def _fits_between(d, s, a, x, b):  # pragma: no cover
+    """Is the route on time with x served between its adjacent nodes a and b?"""
+    tx = arrive(d, s.ts[a], a, x)
+    return tx <= d.due[x] + EPS and joins(d, s, tx, x, b)
 
 
 @kernel
@@ -549,6 +643,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
         cur_unserved = s.obj[0]
         cur_cost = plan_cost(s)
         np_ = 0
+        late = False
         # Ruin: strings from routes near a random served customer.
         served = 0
         nonempty = 0
@@ -593,6 +688,8 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                     np_ += 1
                     y = nxt
                 refresh(d, s, r)
+                if not on_time(d, s, r):  # travel times without the triangle inequality
+                    late = True
                 ruined[r] = True
                 count += 1
         # Recreate: every removed and every unserved customer, cheapest place first.
@@ -616,7 +713,9 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False
-        if new_unserved < cur_unserved - EPS:
+        if late:
+            pass  # a removal left a route late: never accepted
+        elif new_unserved < cur_unserved - EPS:
             accept = True
         elif new_unserved <= cur_unserved + EPS:
             accept = new_cost < cur_cost - temp * np.log(1.0 - np.random.random())
@@ -632,6 +731,13 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
 
 
 # ------------------------------------------------------------------ construction (Eq. 2)
+
+
+@inline
+def _on_time_next(d, t, cur, j, end):  # pragma: no cover
+    """From ``cur`` (service started at t), can j be served on time and the end reached?"""
+    tj = arrive(d, t, cur, j)
+    return tj <= d.due[j] + EPS and arrive(d, tj, j, end) <= d.due[end] + EPS
 
 
 @kernel
@@ -656,6 +762,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
         vehicles[q] = vehicles[j]
         vehicles[j] = t
     ncust = custs.shape[0]
+    timed = d.timed[0]
     w = x.w
     left = ncust
     for r in vehicles:
@@ -663,6 +770,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
             break
         cur = m + 2 * r
         end = cur + 1
+        t = d.ready[cur]
         load0 = 0.0
         load1 = 0.0
         load2 = 0.0
@@ -681,7 +789,8 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                                 and load1 + d.demand[j, 1] <= d.v_cap[r, 1] + EPS
                                 and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
                                 and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
-                                and d.cost[lc, j] < 1e17):
+                                and d.cost[lc, j] < 1e17
+                                and (not timed or _on_time_next(d, t, cur, j, end))):
                             wt = tau[lc, j] * eta_b[lc, j] + 1e-300
                     w[q] = wt
                     total += wt
@@ -700,6 +809,8 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                     break
             if nxt < 0:
                 break
+            if timed:
+                t = arrive(d, t, cur, nxt)
             s.succ[cur] = nxt
             s.pred[nxt] = cur
             s.route[nxt] = r

@@ -8,7 +8,11 @@ place; route r owns two sentinel nodes, its start ``S_r = M + 2r`` and end
 
 Per node, ``refresh`` keeps prefix sums along its route (load, distance, cost, and the
 reversed cost and distance for segment reversal), so a move is priced from a few
-lookups, like the segment concatenation of HGS/PyVRP. The congestion routes cause each
+lookups, like the segment concatenation of HGS/PyVRP. Where time windows or shifts bind
+(``FleetData.timed``) it also keeps each node's earliest service start (``ts``, from the
+route's start) and latest one (``tl``, from its end: the rest of the route stays on
+time), so inserting a node anywhere is checked in O(1) and a move that rearranges a
+run of nodes walks only that run (:func:`walk`, :func:`joins`). The congestion routes cause each
 other is priced into the leg costs by the caller (``service.planning.fleet``), so a
 plan's cost is the sum of its legs. Pure numerics: numpy and numba only.
 """
@@ -46,6 +50,11 @@ class FleetData(NamedTuple):
     v_cap: np.ndarray  # (K, 3) float64
     v_maxdist: np.ndarray  # (K,) float64
     v_class: np.ndarray  # (K,) int32 vehicles alike share a class
+    time: np.ndarray  # (M, M) float64 travel time; (1, 1) where nothing is timed
+    ready: np.ndarray  # (M + 2K,) earliest service start per node (a start sentinel: its shift's start)
+    due: np.ndarray  # (M + 2K,) latest service start per node (an end sentinel: its shift's end)
+    svc: np.ndarray  # (M + 2K,) service time per node
+    timed: np.ndarray  # (1,) bool: windows or shifts bind, so the kernels keep the clock
 
 
 class Sol(NamedTuple):
@@ -65,6 +74,8 @@ class Sol(NamedTuple):
     rcost: np.ndarray  # (K,) sum of leg costs
     rlen: np.ndarray  # (K,) int32 customers on the route
     obj: np.ndarray  # (1,) unserved priority
+    ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
+    tl: np.ndarray  # (V,) latest service start at the node that keeps the rest on time
 
 
 def make_data(
@@ -77,10 +88,20 @@ def make_data(
     v_cap: np.ndarray,
     v_maxdist: np.ndarray,
     moving: np.ndarray | None = None,
+    time: np.ndarray | None = None,
+    ready: np.ndarray | None = None,
+    due: np.ndarray | None = None,
+    service: np.ndarray | None = None,
+    v_shift: np.ndarray | None = None,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
     empty route costs its leg; any other's is parked, and free.
+
+    Time (all optional): ``time`` (M, M) travel times, per place ``ready`` / ``due`` (the
+    window service must start in) and ``service`` (its duration), per vehicle ``v_shift``
+    (K, 2) (leaves its start no earlier, is back at its end no later). Without a window or
+    a shift nothing is timed and the kernels keep no clock.
 
     Raises
     ------
@@ -104,7 +125,18 @@ def make_data(
     loc[:m] = np.arange(m)
     loc[m::2] = v_start
     loc[m + 1 :: 2] = v_end
-    keys = np.column_stack([v_start, v_end, v_cap, v_maxdist])
+    shift = np.tile([-np.inf, np.inf], (k, 1)) if v_shift is None else np.asarray(v_shift, np.float64)
+    ready = np.full(m, -np.inf) if ready is None else np.asarray(ready, np.float64)
+    due = np.full(m, np.inf) if due is None else np.asarray(due, np.float64)
+    service = np.zeros(m) if service is None else np.asarray(service, np.float64)
+    if shift.shape != (k, 2) or ready.shape != (m,) or due.shape != (m,) or service.shape != (m,):
+        raise ValueError(f"v_shift must be ({k}, 2) and ready, due, service ({m},)")
+    if (ready > due).any() or (shift[:, 0] > shift[:, 1]).any() or (service < 0).any():
+        raise ValueError("windows and shifts must have start <= end, service times be >= 0")
+    timed = bool(np.isfinite(ready).any() or np.isfinite(due).any() or np.isfinite(shift).any())
+    if timed and (time is None or time.shape != (m, m)):
+        raise ValueError(f"windows and shifts need a ({m}, {m}) time matrix")
+    keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift])
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
     big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
     terminals = np.unique(np.concatenate([v_start, v_end]))
@@ -117,6 +149,10 @@ def make_data(
         if moving is not None:
             a[v_start[moving], v_end[moving]] = kept[moving]
         return np.ascontiguousarray(a, np.float64)
+    node_ready = np.concatenate([ready, np.repeat(shift[:, 0], 2)])
+    node_ready[m + 1::2] = -np.inf  # an end sentinel: any time before its shift's end
+    node_due = np.concatenate([due, np.repeat(shift[:, 1], 2)])
+    node_svc = np.concatenate([service, np.zeros(2 * k)])
     return FleetData(
         cost=clean(cost), dist=clean(dist),
         demand=np.ascontiguousarray(demand, np.float64),
@@ -124,6 +160,8 @@ def make_data(
         loc=loc, v_cap=np.ascontiguousarray(v_cap, np.float64),
         v_maxdist=np.ascontiguousarray(v_maxdist, np.float64),
         v_class=v_class.astype(np.int32).reshape(-1),
+        time=np.ascontiguousarray(np.where(np.isfinite(time), time, big), np.float64) if timed else np.zeros((1, 1)),
+        ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]),
     )
 
 
@@ -160,6 +198,7 @@ def new_sol(data: FleetData) -> Sol:
         cc=np.zeros(v), ccr=np.zeros(v),
         load=np.zeros((k, 3)), rdist=np.zeros(k), rcost=np.zeros(k), rlen=np.zeros(k, np.int32),
         obj=np.zeros(1),
+        ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
     )
     clear(data, s)
     return s
@@ -231,6 +270,69 @@ def refresh(d, s, r):  # pragma: no cover
     s.rdist[r] = s.cd[end]
     s.rcost[r] = s.cc[end]
     s.rlen[r] = k - 1
+    if d.timed[0]:
+        _refresh_times(d, s, r)
+
+
+@kernel
+def _refresh_times(d, s, r):  # pragma: no cover
+    """Route r's earliest (forwards) and latest (backwards) service starts."""
+    m = d.cost.shape[0]
+    x = m + 2 * r
+    end = x + 1
+    s.ts[x] = d.ready[x]
+    while x != end:
+        y = s.succ[x]
+        s.ts[y] = arrive(d, s.ts[x], x, y)
+        x = y
+    s.tl[end] = d.due[end]
+    while x != m + 2 * r:
+        p = s.pred[x]
+        s.tl[p] = min(d.due[p], s.tl[x] - d.time[d.loc[p], d.loc[x]] - d.svc[p])
+        x = p
+
+
+@inline
+def arrive(d, t, a, b):  # pragma: no cover
+    """When service can start at node b after a's started at t (waiting for b's window)."""
+    return max(d.ready[b], t + d.svc[a] + d.time[d.loc[a], d.loc[b]])
+
+
+@kernel
+def walk(d, s, t, prev, first, last, rev):  # pragma: no cover
+    """Service start at ``last`` when the run first..last of a route (along succ, or pred
+    with ``rev``) follows node ``prev`` whose service started at t; inf where a node of
+    the run would miss its window."""
+    x = first
+    while True:
+        t = arrive(d, t, prev, x)
+        if t > d.due[x] + EPS:
+            return np.inf
+        if x == last:
+            return t
+        prev = x
+        x = s.pred[x] if rev else s.succ[x]
+
+
+@inline
+def joins(d, s, t, prev, b):  # pragma: no cover
+    """After ``prev`` (service started at t; inf: already late), is b and the rest of its
+    route on time? (A node with nothing due after it has an infinite latest start.)"""
+    return t < np.inf and arrive(d, t, prev, b) <= s.tl[b] + EPS
+
+
+@kernel
+def on_time(d, s, r):  # pragma: no cover
+    """Is every node of route r inside its window (true where nothing is timed)?"""
+    if not d.timed[0]:
+        return True
+    m = d.cost.shape[0]
+    x = m + 2 * r
+    while x != m + 2 * r + 1:
+        x = s.succ[x]
+        if s.ts[x] > d.due[x] + EPS:
+            return False
+    return True
 
 
 @kernel
@@ -285,6 +387,8 @@ def copy_sol(src, dst):  # pragma: no cover
     _copy(src.rcost, dst.rcost)
     _copy(src.rlen, dst.rlen)
     _copy(src.obj, dst.obj)
+    _copy(src.ts, dst.ts)
+    _copy(src.tl, dst.tl)
 
 
 @kernel

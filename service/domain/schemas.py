@@ -48,6 +48,33 @@ class Point(_Strict):
     z: Finite = 0.0
 
 
+class Window(_Strict):
+    """When service may start (waiting for ``ready`` is allowed), in the plan's time units."""
+
+    ready: NonNegative = Field(0.0, description="Earliest start of service")
+    due: NonNegative | None = Field(None, description="Latest start of service; none: no limit")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Window:
+        if self.due is not None and self.ready > self.due:
+            raise ValueError(f"ready ({self.ready:g}) is after due ({self.due:g})")
+        return self
+
+
+class Shift(_Strict):
+    """When an AGV works: it leaves its start no earlier than ``start`` and is back at its
+    end no later than ``end``."""
+
+    start: NonNegative = 0.0
+    end: NonNegative | None = Field(None, description="None: no limit")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Shift:
+        if self.end is not None and self.start > self.end:
+            raise ValueError(f"start ({self.start:g}) is after end ({self.end:g})")
+        return self
+
+
 class Cargo(_Strict):
     id: NodeId
     node: NodeId | None = Field(
@@ -67,6 +94,8 @@ class Cargo(_Strict):
         None, description="Time spent serving it (default cost_model.service_time); given, the plan has a "
         "clock: each route's visits say when its AGV arrives, serves and leaves"
     )
+    window: Window | None = Field(None, description="When its service must start (hard: a cargo no AGV can "
+                                  "serve inside it is unassigned, reason time_window); gives the plan a clock")
 
     @model_validator(mode="after")
     def _one_position(self) -> Cargo:
@@ -93,6 +122,8 @@ class Agv(_Strict):
     end: NodeId | Point | None = Field(None, description="Where it ends; default its start")
     capacity: Capacity = Field(default_factory=Capacity)
     max_distance: Positive | None = Field(None, description="Longest route it may drive (sum of leg distances)")
+    shift: Shift | None = Field(None, description="When it works (its route starts at shift.start); gives the "
+                                "plan a clock")
     on_board: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it already carries: "
                                    "in its load from the start, not visited again, brought to its end")
     committed: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it has been told to "
@@ -186,7 +217,14 @@ class PlanRequest(_Strict):
         (DESIGN.md, time)."""
         return ("service_time" in self.cost_model.model_fields_set
                 or any(c.service_time is not None for c in self.cargo)
-                or (self.matrix is not None and self.matrix.duration is not None))
+                or (self.matrix is not None and self.matrix.duration is not None)
+                or self.timed)
+
+    @property
+    def timed(self) -> bool:
+        """Whether times constrain the plan: a cargo's window or an AGV's shift."""
+        return any(c.window is not None for c in self.cargo) or any(
+            a.shift is not None for a in self.agvs or [])
 
 
 # ---------------------------------------------------------------- response
@@ -264,10 +302,13 @@ class Route(BaseModel):
 
 class Unassigned(BaseModel):
     id: NodeId
-    reason: Literal["exceeds_capacity", "unreachable", "fleet_capacity", "max_distance"] = Field(
+    reason: Literal["exceeds_capacity", "unreachable", "fleet_capacity", "max_distance", "time_window",
+                    "shift"] = Field(
         description="exceeds_capacity: heavier or larger than every AGV carries; unreachable: no AGV "
         "that can carry it can reach it and get back; max_distance: every such AGV would drive too "
-        "far; fleet_capacity: the fleet is full (lower priority stays behind first)"
+        "far; time_window: no such AGV reaches it before its window's due; shift: none that does gets back "
+        "to its end before its shift ends; fleet_capacity: the fleet is full (capacity, distance or time: "
+        "lower priority stays behind first)"
     )
     message: str
 

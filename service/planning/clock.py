@@ -6,8 +6,9 @@ free-flow times of its edges plus the congestion delay of the request's own traf
 (Eq. 10 is a delay in time units), or, without a graph, the given duration (default
 distance / speed) plus the given congestion. The delay the other planned routes add (the leg's induced congestion) is
 priced in the cost but is an expectation, not a schedule: it is reported per visit as
-``expected_delay``, not added to the arrival. A route leaves at time 0; without time
-windows no AGV waits and none is late.
+``expected_delay``, not added to the arrival. A route leaves at its AGV's shift start
+(default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
+is early (it waits). Windows are hard: the search never plans a late start.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ def service_time(cargo: Cargo, request: PlanRequest) -> float:
 def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
     """The route with its visits, start_time and end_time."""
     index = {c.id: k for k, c in enumerate(request.cargo, start=1)}
-    now = delay = 0.0
+    agv = next((a for a in request.agvs or [] if a.id == route.agv), None)
+    now = agv.shift.start if agv is not None and agv.shift is not None else 0.0
+    leaves, delay = now, 0.0
     carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
     weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)
     visits = []
@@ -44,9 +47,11 @@ def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) 
         delay += leg.induced_congestion
         cargo = cargo_of[stop]
         weight, size, items = weight + cargo.weight, size + cargo.size, items + 1
-        start = now
+        arrival, window = now, cargo.window
+        start = max(arrival, window.ready) if window is not None else arrival
+        late = max(0.0, start - window.due) if window is not None and window.due is not None else 0.0
         now = start + service_time(cargo, request)
-        visits.append(Visit(cargo=stop, arrival=start, wait=0.0, start=start, departure=now, expected_delay=delay,
-                            late=0.0, load=Load(weight=weight, size=size, items=items)))
+        visits.append(Visit(cargo=stop, arrival=arrival, wait=start - arrival, start=start, departure=now,
+                            expected_delay=delay, late=late, load=Load(weight=weight, size=size, items=items)))
     end = now + travel_time(route.legs[-1], request, index)
-    return route.model_copy(update={"visits": visits, "start_time": 0.0, "end_time": end})
+    return route.model_copy(update={"visits": visits, "start_time": leaves, "end_time": end})

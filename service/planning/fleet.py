@@ -33,6 +33,8 @@ from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest, Unassigned
+from service.domain.errors import InvalidRequest
+from service.planning import timing
 from service.planning.report import PlannedRoute, place_attributes
 from service.planning.underway import Underway, fixed_load, prefix_distance
 
@@ -73,10 +75,12 @@ def fleet_data(problem: Problem, request: PlanRequest,
             max_distance[k] -= prefix_distance(problem, int(start[k]), moving.committed[k])
             if moving.committed[k]:
                 start[k] = moving.committed[k][-1]
+    clock = _Clock(problem, request, start, moving) if request.timed else None
     fits = (demand[None, 1:n, :] <= cap[:, None, :] + _EPS).all(axis=2)  # (K, cargo)
     out, back = problem.distance[start][:, 1:n], problem.distance[1:n][:, end].T
     reach = np.isfinite(out) & np.isfinite(back)
     within = out + back <= max_distance[:, None] + _EPS
+    in_window, in_shift = clock.alone(start, end) if clock is not None else (True, True)
     unassigned: list[Unassigned] = []
     plannable = np.zeros(n - 1, dtype=bool)
     fixed = moving.fixed if moving is not None else set()
@@ -87,8 +91,12 @@ def fleet_data(problem: Problem, request: PlanRequest,
             reason, why = "exceeds_capacity", "heavier or larger than any AGV carries"
         elif not (fits[:, k] & reach[:, k]).any():
             reason, why = "unreachable", "no AGV that can carry it can reach it and get to its end"
-        elif not (fits[:, k] & reach[:, k] & within[:, k]).any():
+        elif not (able := fits[:, k] & reach[:, k] & within[:, k]).any():
             reason, why = "max_distance", "every AGV that can carry it would drive beyond its max_distance"
+        elif clock is not None and not (able & in_window[:, k]).any():
+            reason, why = "time_window", "no AGV that can carry it reaches it before its window's due"
+        elif clock is not None and not (able & in_window[:, k] & in_shift[:, k]).any():
+            reason, why = "shift", "no AGV that reaches it in its window gets back before its shift ends"
         else:
             plannable[k] = True
             continue
@@ -97,8 +105,50 @@ def fleet_data(problem: Problem, request: PlanRequest,
     priority[1:n] = np.where(plannable, [c.priority for c in request.cargo], 0.0)
 
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
-                     end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None)
+                     end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None,
+                     **(clock.data() if clock is not None else {}))
     return data, unassigned
+
+
+class _Clock:
+    """A timed request's travel times, windows and shifts, as the search takes them. An
+    AGV under way is timed from when it leaves its last committed stop."""
+
+    def __init__(self, problem: Problem, request: PlanRequest, start: np.ndarray, moving: Underway | None):
+        self.time = timing.travel_times(problem, request)
+        self.service = timing.service_times(problem, request)
+        self.ready, self.due = timing.windows(problem, request)
+        self.shift = timing.shifts(request)
+        self.n = problem.n
+        if moving is not None:
+            for k, stops in enumerate(moving.committed):
+                if stops:
+                    self.shift[k, 0] = self._leaves(int(problem.agv_start[k]), stops, self.shift[k, 0], k)
+
+    def _leaves(self, place: int, stops: list[int], t: float, k: int) -> float:
+        """When AGV k leaves the last of its committed stops, served in order from ``place``
+        at time t; a committed stop it cannot reach in its window is a 422."""
+        for p in stops:
+            t = max(self.ready[p], t + self.time[place, p])
+            if t > self.due[p] + _EPS:
+                raise InvalidRequest("committed_late", f"AGV {k}'s committed stops cannot all be served inside "
+                                     "their windows, in that order", f"agvs[{k}].committed")
+            t += self.service[p]
+            place = p
+        return t
+
+    def alone(self, start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, cargo) whether each AGV alone serves each cargo before its due, and (K, cargo)
+        whether it then gets back before its shift ends."""
+        n = self.n
+        at = np.maximum(self.ready[None, 1:n], self.shift[:, :1] + self.time[start][:, 1:n])
+        in_window = at <= self.due[None, 1:n] + _EPS
+        back = at + self.service[None, 1:n] + self.time[1:n][:, end].T
+        return in_window, back <= self.shift[:, 1:] + _EPS
+
+    def data(self) -> dict:
+        return {"time": self.time, "ready": self.ready, "due": self.due, "service": self.service,
+                "v_shift": self.shift}
 
 
 class CongestionPrices:

@@ -34,7 +34,7 @@ from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
 from service.domain.problem import DEPOT, Problem, build_problem
-from service.domain.schemas import ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
+from service.domain.schemas import Agv, ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
 from service.planning import fleet
 from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
@@ -137,6 +137,7 @@ class Planner:
                 raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
             self.models.get(request.solver.model_version)
         check_baseline(request)
+        request = one_agv_if_timed(request)
         problem = build_problem(request)
         if request.agvs is not None:
             fleet.fleet_data(problem, request, underway(problem, request))
@@ -166,6 +167,7 @@ class Planner:
         start = time.perf_counter() if start is None else start
         check_limits(self.settings, request)
         check_baseline(request)
+        request = one_agv_if_timed(request)
         opts = request.solver
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
         limit_ms = time_limit_ms(self.settings, request)
@@ -309,7 +311,9 @@ class Planner:
         # then leg costs with the congestion priced in by the flows of the plans so far
         # (fleet.CongestionPrices), re-priced at each phase; every phase's plan is re-routed
         # and costed exactly, and the cheapest is the answer.
-        congests = fleet.interaction_weights(problem, request) is not None
+        # A timed plan keeps its legs on their static paths: the phases re-route legs, and
+        # the windows were checked on the static paths' times (issue 22 has the rest).
+        congests = fleet.interaction_weights(problem, request) is not None and not request.timed
         prices = fleet.CongestionPrices(problem, request) if congests else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
@@ -351,6 +355,14 @@ class Planner:
             beta=beta if beta is not None else ColonyParams.beta,
             lin_kernighan=not converging,
         )
+
+
+def one_agv_if_timed(request: PlanRequest) -> PlanRequest:
+    """A request with time windows but no AGVs is planned as a fleet of one (only the fleet
+    search keeps a clock): one AGV with no capacity limit, starting and ending at the depot."""
+    if request.agvs is not None or not request.timed:
+        return request
+    return request.model_copy(update={"agvs": [Agv(id=0)]})
 
 
 def converge_patience(iterations: int, n: int, stops_per_iteration: int) -> int:

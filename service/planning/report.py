@@ -114,8 +114,10 @@ def report(
         agvs_used=len(out),
     )
     if clock:
+        visits = [v for r in out for v in r.visits]
         totals = totals.model_copy(update={"makespan": max((r.end_time for r in out), default=0.0),
-                                           "wait": 0.0, "lateness": 0.0})
+                                           "wait": float(sum(v.wait for v in visits)),
+                                           "lateness": float(sum(v.late for v in visits))})
     return out, totals
 
 

@@ -120,8 +120,9 @@ def check_baseline(request: PlanRequest) -> None:
 
 def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] | None:
     """The baseline as the search's first plan: each AGV's baseline stops that are still
-    the search's to plan, in order, as long as its capacity and distance allow (what does
-    not fit is left for the search to place). None without a baseline."""
+    the search's to plan, in order, as long as its capacity, distance and (for a timed
+    plan) the windows and its shift allow (what does not fit is left for the search to
+    place). None without a baseline."""
     if request.baseline is None:
         return None
     assert request.agvs is not None
@@ -131,6 +132,8 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
     for k, agv in enumerate(request.agvs):
         start, end = int(data.loc[m + 2 * k]), int(data.loc[m + 2 * k + 1])
         load, dist, last, stops = np.zeros(3), 0.0, start, []
+        now, node = data.ready[m + 2 * k], m + 2 * k  # service start at the last node kept
+        timed = bool(data.timed[0])
         for cid in routes.get(agv.id, []):
             x = place.get(cid)
             if x is None or x in used or data.priority[x] <= 0:
@@ -139,6 +142,11 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
             new_dist = dist + data.dist[last, x]
             if (new_load > data.v_cap[k] + 1e-9).any() or new_dist + data.dist[x, end] > data.v_maxdist[k] + 1e-9:
                 continue
+            if timed:
+                at = max(data.ready[x], now + data.svc[node] + data.time[last, x])
+                if at > data.due[x] + 1e-9 or at + data.svc[x] + data.time[x, end] > data.due[m + 2 * k + 1] + 1e-9:
+                    continue
+                now, node = at, x
             load, dist, last = new_load, new_dist, x
             stops.append(x)
             used.add(x)

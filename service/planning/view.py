@@ -90,9 +90,11 @@ _ROW = 18.0  # one AGV's row of the timeline
 _LABEL = 70.0  # room for its name
 
 
-def _timeline(response: PlanResponse, top: float, width: float, colours: dict) -> tuple[list[str], float]:
+def _timeline(request: PlanRequest, response: PlanResponse, top: float, width: float,
+              colours: dict) -> tuple[list[str], float]:
     """With a clock: one row per AGV on a shared time axis, 0 to the makespan: driving
-    (pale), waiting (grey) and service (solid) in the route's colour. Nothing without one."""
+    (pale), waiting (grey) and service (solid) in the route's colour, each served cargo's
+    window as a bracket under its row, and any lateness in red. Nothing without one."""
     makespan = response.totals.makespan
     if makespan is None or not response.routes:
         return [], 0.0
@@ -103,6 +105,7 @@ def _timeline(response: PlanResponse, top: float, width: float, colours: dict) -
            f'<text x="{_fmt(x0)}" y="{_fmt(top + 12)}" font-size="10" fill="#555">0</text>',
            f'<text x="{_fmt(x1)}" y="{_fmt(top + 12)}" font-size="10" text-anchor="end" fill="#555">'
            f'{makespan:.1f}</text>']
+    windows = {cg.id: cg.window for cg in request.cargo if cg.window is not None}
     y = top + 18
     for route in response.routes:
         c = colours[str(route.agv)]
@@ -114,15 +117,29 @@ def _timeline(response: PlanResponse, top: float, width: float, colours: dict) -
                       ("service", visit.start, visit.departure)]
             clock = visit.departure
         spans.append(("drive", clock, route.end_time if route.end_time is not None else clock))
+        for visit in route.visits or []:
+            window = windows.get(visit.cargo)
+            if window is not None:
+                out.append(_bracket(at(window.ready), at(min(window.due if window.due is not None else makespan,
+                                                              makespan)), y + _ROW - 3, visit.cargo))
+            if visit.late > 0:
+                spans.append(("late", visit.start - visit.late, visit.start))
         for kind, a, b in spans:
             if b <= a:
                 continue
-            fill = {"drive": f'fill="{c}" fill-opacity="0.3"', "wait": 'fill="#bbbbbb"', "service": f'fill="{c}"'}
+            fill = {"drive": f'fill="{c}" fill-opacity="0.3"', "wait": 'fill="#bbbbbb"', "service": f'fill="{c}"',
+                    "late": 'fill="#d62728"'}
             out.append(f'<rect class="{kind}" data-agv="{escape(str(route.agv))}" x="{_fmt(at(a))}" '
                        f'y="{_fmt(y + 2)}" width="{at(b) - at(a):.2f}" height="{_fmt(_ROW - 6)}" {fill[kind]}/>')
         y += _ROW
     out.append("</g>")
     return out, 18 + _ROW * len(response.routes)
+
+
+def _bracket(a: float, b: float, y: float, cargo) -> str:
+    """A window [a, b] on the time axis: a line with a tick at each end."""
+    return (f'<path class="window" data-cargo="{escape(str(cargo))}" d="M{_fmt(a)},{_fmt(y - 3)} v3 '
+            f'H{_fmt(max(a, b))} v-3" fill="none" stroke="#333" stroke-width="0.8"/>')
 
 
 def _svg(width: float, height: float, response: PlanResponse, body: list[str]) -> str:
@@ -158,7 +175,7 @@ def _render_graph(request: PlanRequest, response: PlanResponse) -> str:
     colours = _colours(response)
     cargo_node = {c.id: c.node for c in request.cargo}
     width = PANEL * len(levels)
-    timeline, timeline_h = _timeline(response, LEGEND_H + frame.height, width, colours)
+    timeline, timeline_h = _timeline(request, response, LEGEND_H + frame.height, width, colours)
     height = LEGEND_H + frame.height + timeline_h + 20 + 16 * len(response.routes)
     body: list[str] = [*timeline]
     for k, z in enumerate(levels):
@@ -274,7 +291,7 @@ def _render_plane(request: PlanRequest, response: PlanResponse) -> str:
     frame = _Frame([p[0] for p in points.values()], [p[1] for p in points.values()], 1)
     colours = _colours(response)
     width = PANEL
-    timeline, timeline_h = _timeline(response, LEGEND_H + frame.height, width, colours)
+    timeline, timeline_h = _timeline(request, response, LEGEND_H + frame.height, width, colours)
     height = LEGEND_H + frame.height + timeline_h + 20 + 16 * len(response.routes)
     body: list[str] = [*timeline]
     if not placed:

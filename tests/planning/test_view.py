@@ -132,6 +132,21 @@ def test_a_plan_with_a_clock_has_a_timeline_per_agv(graph):
     assert f"makespan {plan.totals.makespan:.1f}" in tree.find(".//s:text[@class='totals']", NS).text
 
 
+def test_the_timeline_brackets_each_served_cargo_s_window():
+    """Windows are brackets under their AGV's row, from ready to due; a waiting AGV's wait
+    is drawn where it waits."""
+    body = {"depot": {"x": 0, "y": 0}, "solver": {"iterations": 3, "seed": 2},
+            "cargo": [{"id": c, "x": 10.0 * (k + 1), "y": 0.0} for k, c in enumerate("abc")]}
+    body["cargo"][0]["window"] = {"ready": 100.0, "due": 150.0}
+    body["cargo"][1]["window"] = {"ready": 5.0}
+    req = PlanRequest.model_validate(body)
+    plan = Planner(Settings(warmup=False)).plan(req)
+    tree = _tree(render(req, plan))
+    brackets = tree.findall(".//s:g[@class='timeline']/s:path[@class='window']", NS)
+    assert sorted(b.get("data-cargo") for b in brackets) == ["a", "b"]
+    assert tree.findall(".//s:g[@class='timeline']/s:rect[@class='wait']", NS)
+
+
 def test_the_header_s_totals_and_key_are_on_two_lines(fleet_plan):
     req, plan = fleet_plan
     tree = _tree(render(req, plan))

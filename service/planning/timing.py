@@ -1,0 +1,67 @@
+"""The clock's inputs to the search: travel times between places, windows and shifts.
+
+A leg takes what :func:`service.planning.clock.travel_time` says its path takes: the
+free-flow times of its edges plus the congestion delay of the request's own traffic
+(with a graph), the given duration plus the given congestion (a matrix), or distance /
+speed. The delay the other planned routes add is an expected cost, not a schedule, so
+hard windows are checked without it (DESIGN.md, "Time and transport orders"). Pure
+arrays from the request and its problem: the report's clock recomputes the same times
+from the plan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.domain.graph import dijkstra_places
+from service.domain.problem import Problem
+from service.domain.schemas import PlanRequest
+
+
+def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
+    """(P, P) travel time of each leg along the path the plan reports for it."""
+    speed = request.cost_model.speed
+    g, c, paths = problem.graph, problem.contracted, problem.paths
+    if g is not None and c is not None and paths is not None:
+        if np.allclose(g.arc_time, g.arc_length / speed, rtol=1e-12, atol=0.0):
+            free_flow = problem.distance / speed
+        else:  # edges with their own free-flow times: sum them along the same trees
+            arc_time = np.add.reduceat(g.arc_time[c.arcs], c.arc_ptr[:-1]) if len(c.arcs) else np.zeros(0)
+            free_flow, _, _ = dijkstra_places(c.indptr, c.indices, c.weight, np.ascontiguousarray(arc_time),
+                                              c.congestion, paths.nodes, paths.nodes)
+        return free_flow + problem.congestion
+    given = request.matrix.duration if request.matrix is not None else None
+    if given is not None:
+        times = np.zeros_like(problem.distance)
+        n = len(given)
+        times[:n, :n] = np.asarray(given, np.float64)
+        np.fill_diagonal(times, 0.0)
+        return times + problem.congestion
+    return problem.distance / speed + problem.congestion
+
+
+def service_times(problem: Problem, request: PlanRequest) -> np.ndarray:
+    """(P,) how long serving each place takes (terminals: 0)."""
+    out = np.zeros(problem.n_places)
+    default = request.cost_model.service_time
+    out[1:problem.n] = [default if c.service_time is None else c.service_time for c in request.cargo]
+    return out
+
+
+def windows(problem: Problem, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) ready and (P,) due of each place's window (open where none is given)."""
+    ready = np.full(problem.n_places, -np.inf)
+    due = np.full(problem.n_places, np.inf)
+    for k, c in enumerate(request.cargo, start=1):
+        if c.window is not None:
+            ready[k] = c.window.ready
+            due[k] = np.inf if c.window.due is None else c.window.due
+    return ready, due
+
+
+def shifts(request: PlanRequest) -> np.ndarray:
+    """(K, 2) each AGV's shift: start (default 0) and end (default none)."""
+    assert request.agvs is not None
+    return np.array([[0.0, np.inf] if a.shift is None else
+                     [a.shift.start, np.inf if a.shift.end is None else a.shift.end] for a in request.agvs],
+                    dtype=np.float64).reshape(len(request.agvs), 2)

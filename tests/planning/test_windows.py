@@ -1,0 +1,136 @@
+"""Time windows and shifts (issue 22): service starts inside each cargo's window (waiting
+for it is allowed), every AGV works inside its shift, every time recomputes from the
+request (tests/recompute.py), and what no AGV can serve in time is unassigned with its
+reason. Bad windows are a 422 naming the field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.aco import MaxIterations
+from service.aco.fleet import FleetParams, solve_fleet
+from service.aco.routes import make_data
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+
+def _on_time(routes, time, ready, due, service, shift) -> bool:
+    for k, route in enumerate(routes):
+        t, prev = shift[k, 0], 0
+        for c in route:
+            t = max(ready[c], t + service[prev] + time[prev, c])
+            if t > due[c] + 1e-9:
+                return False
+            prev = c
+        if route and t + service[prev] + time[prev, 0] > shift[k, 1] + 1e-9:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_every_fleet_move_keeps_the_routes_on_time(seed):
+    """Random tight windows on asymmetric travel times (which break the triangle inequality):
+    whatever the moves, construction and ruin-and-recreate did, every route is on time."""
+    rng = np.random.default_rng(seed)
+    m, k = 40, 5
+    xy = rng.uniform(0, 100, (m, 2))
+    dist = np.abs(xy[:, None] - xy[None]).sum(-1)
+    time = dist * rng.uniform(0.5, 1.5, (m, m))  # asymmetric, not a metric
+    np.fill_diagonal(time, 0.0)
+    ready = rng.uniform(0, 300, m)
+    due = ready + rng.uniform(10, 80, m)
+    ready[0], due[0] = -np.inf, np.inf
+    service = np.full(m, 5.0)
+    service[0] = 0.0
+    shift = np.tile([0.0, 500.0], (k, 1))
+    demand = np.zeros((m, 3))
+    demand[1:, 0] = rng.integers(1, 10, m - 1)
+    demand[1:, 2] = 1
+    priority = np.ones(m)
+    priority[0] = 0
+    cap = np.full((k, 3), np.inf)
+    cap[:, 0] = 40
+    data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
+                     np.full(k, np.inf), time=time, ready=ready, due=due, service=service, v_shift=shift)
+    res = solve_fleet(data, None, FleetParams(chain=300), MaxIterations(6), seed=seed)
+    assert _on_time(res.routes, time, ready, due, service, shift)
+    served = sum(len(r) for r in res.routes)
+    assert served + len(res.unserved) == m - 1 and served >= (m - 1) // 2
+
+
+def test_windows_without_a_time_matrix_are_refused():
+    m = 3
+    with pytest.raises(ValueError, match="time matrix"):
+        make_data(np.zeros((m, m)), np.zeros((m, m)), np.zeros((m, 3)), np.array([0.0, 1, 1]),
+                  np.zeros(1, np.int32), np.zeros(1, np.int32), np.full((1, 3), np.inf), np.full(1, np.inf),
+                  due=np.array([np.inf, 5.0, np.inf]))
+
+
+def _line(windows: dict, **extra) -> dict:
+    """Cargo on a line, 10 apart, from the depot at 0."""
+    cargo = [{"id": c, "x": 10.0 * (k + 1), "y": 0.0} for k, c in enumerate("abcd")]
+    for c in cargo:
+        if c["id"] in windows:
+            c["window"] = windows[c["id"]]
+    return {"depot": {"x": 0, "y": 0}, "cargo": cargo, "solver": {"time_limit_ms": 400, "seed": 1}, **extra}
+
+
+def test_windows_set_the_order_and_early_agvs_wait(client):
+    """a (10 away) is ready only at 200: the route serves the others on its way out and a
+    on its way back, waiting for it; with no agvs the request is planned as a fleet of one."""
+    body = _line({"d": {"due": 45}, "a": {"ready": 200}})
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    route = plan["routes"][0]
+    assert route["stops"] == ["b", "c", "d", "a"]
+    a = route["visits"][-1]
+    assert a["start"] == 200 and a["wait"] == pytest.approx(200 - a["arrival"]) and a["wait"] > 0
+    assert plan["totals"]["wait"] == pytest.approx(sum(v["wait"] for v in route["visits"]))
+
+
+def test_cargo_no_agv_serves_in_time_is_unassigned_with_its_reason(client):
+    body = _line({"d": {"due": 30}}, agvs=[{"id": "x"}, {"id": "y", "shift": {"start": 5, "end": 70}}])
+    body["cargo"][2]["window"] = {"ready": 65}  # c: reached in time, but the shifts end before it gets back
+    body["agvs"][0]["shift"] = {"end": 90}
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    reasons = {u["id"]: u["reason"] for u in plan["unassigned"]}
+    assert reasons == {"d": "time_window", "c": "shift"}
+    for route in plan["routes"]:
+        if route["agv"] == "y":
+            assert route["start_time"] == 5.0 and route["end_time"] <= 70.0
+
+
+def test_a_graph_plan_keeps_windows_on_its_legs_times(client):
+    """On a warehouse graph the legs take their edges' free-flow times plus congestion."""
+    body = tiny_request()
+    body["agvs"] = [{"id": "agv-1"}, {"id": "agv-2", "shift": {"start": 1.0}}]
+    body["cargo"][0]["window"] = {"ready": 30.0}
+    body["cargo"][1]["window"] = {"due": 20.0}
+    body["warehouse"]["edges"][0]["free_flow_time"] = 3.0
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    check_plan(body, r.json())
+
+
+@pytest.mark.parametrize("where, window, field", [
+    ("cargo", {"ready": 10, "due": 5}, "cargo[0].window"),
+    ("cargo", {"ready": -1}, "cargo[0].window.ready"),
+    ("agv", {"start": 10, "end": 5}, "agvs[0].shift"),
+])
+def test_bad_windows_and_shifts_are_a_422_naming_the_field(client, where, window, field):
+    body = _line({}, agvs=[{"id": "x"}])
+    if where == "cargo":
+        body["cargo"][0]["window"] = window
+    else:
+        body["agvs"][0]["shift"] = window
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422
+    assert r.json()["error"]["field"] == field
+
+
+def test_committed_stops_that_miss_their_window_are_a_422(client):
+    body = _line({"b": {"due": 5}}, agvs=[{"id": "x", "committed": ["b"]}])
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422 and "agvs[0].committed" in r.text
