@@ -55,7 +55,7 @@ def check_plan(req: dict, resp: dict) -> None:
     graph = metric == "graph"
     clock = ("service_time" in req.get("cost_model", {}) or any("service_time" in c for c in req["cargo"])
              or "duration" in (req.get("matrix") or {}) or any(c.get("window") for c in req["cargo"])
-             or any(a.get("shift") for a in agvs.values()))
+             or any(a.get("shift") or a.get("available_at") is not None for a in agvs.values()))
 
     # Every cargo exactly once: on a route or unassigned.
     served = [s for r in resp["routes"] for s in r["stops"] + r.get("on_board", [])]
@@ -209,8 +209,9 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
         return leg["distance"] / cm["speed"] + con
 
     carried = [cargo[c] for c in route.get("on_board", [])]
-    shift = next((a.get("shift") for a in req.get("agvs") or [] if a["id"] == route["agv"]), None) or {}
-    now, delay = shift.get("start", 0.0), 0.0
+    agv = next((a for a in req.get("agvs") or [] if a["id"] == route["agv"]), {})
+    shift = agv.get("shift") or {}
+    now, delay = max(shift.get("start", 0.0), agv.get("available_at") or 0.0), 0.0
     weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
     assert route["start_time"] == now and [v["cargo"] for v in route["visits"]] == route["stops"]
     for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):

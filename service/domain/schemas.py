@@ -13,6 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, model_v
 NodeId = StrictStr | StrictInt
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+# A time of day or a duration: bounded, so a route's sums of them stay exact in float64.
+Time = Annotated[float, Field(ge=0, le=1e12, allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
@@ -51,8 +53,8 @@ class Point(_Strict):
 class Window(_Strict):
     """When service may start (waiting for ``ready`` is allowed), in the plan's time units."""
 
-    ready: NonNegative = Field(0.0, description="Earliest start of service")
-    due: NonNegative | None = Field(None, description="Latest start of service; none: no limit")
+    ready: Time = Field(0.0, description="Earliest start of service")
+    due: Time | None = Field(None, description="Latest start of service; none: no limit")
 
     @model_validator(mode="after")
     def _ordered(self) -> Window:
@@ -65,8 +67,8 @@ class Shift(_Strict):
     """When an AGV works: it leaves its start no earlier than ``start`` and is back at its
     end no later than ``end``."""
 
-    start: NonNegative = 0.0
-    end: NonNegative | None = Field(None, description="None: no limit")
+    start: Time = 0.0
+    end: Time | None = Field(None, description="None: no limit")
 
     @model_validator(mode="after")
     def _ordered(self) -> Shift:
@@ -90,7 +92,7 @@ class Cargo(_Strict):
         1.0, description="When the fleet cannot carry everything, the plan serves the most total "
         "priority first: lower priority stays behind first"
     )
-    service_time: NonNegative | None = Field(
+    service_time: Time | None = Field(
         None, description="Time spent serving it (default cost_model.service_time); given, the plan has a "
         "clock: each route's visits say when its AGV arrives, serves and leaves"
     )
@@ -124,6 +126,9 @@ class Agv(_Strict):
     max_distance: Positive | None = Field(None, description="Longest route it may drive (sum of leg distances)")
     shift: Shift | None = Field(None, description="When it works (its route starts at shift.start); gives the "
                                 "plan a clock")
+    available_at: Time | None = Field(None, description="When it is at its start (an AGV under way: when it "
+                                      "gets there); its route starts then, or at its shift's start if later. "
+                                      "Gives the plan a clock")
     on_board: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it already carries: "
                                    "in its load from the start, not visited again, brought to its end")
     committed: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it has been told to "
@@ -153,7 +158,7 @@ class CostModel(_Strict):
         1.0, description="kappa: traffic one traversal of an edge by another planned route adds "
         "(DESIGN.md, congestion between routes); 0 plans each route on the request's traffic alone"
     )
-    service_time: NonNegative = Field(
+    service_time: Time = Field(
         0.0, description="Service time of cargo without their own; given, the plan has a clock"
     )
 
@@ -218,7 +223,7 @@ class PlanRequest(_Strict):
         return ("service_time" in self.cost_model.model_fields_set
                 or any(c.service_time is not None for c in self.cargo)
                 or (self.matrix is not None and self.matrix.duration is not None)
-                or self.timed)
+                or self.timed or any(a.available_at is not None for a in self.agvs or []))
 
     @property
     def timed(self) -> bool:

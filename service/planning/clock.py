@@ -6,14 +6,15 @@ free-flow times of its edges plus the congestion delay of the request's own traf
 (Eq. 10 is a delay in time units), or, without a graph, the given duration (default
 distance / speed) plus the given congestion. The delay the other planned routes add (the leg's induced congestion) is
 priced in the cost but is an expectation, not a schedule: it is reported per visit as
-``expected_delay``, not added to the arrival. A route leaves at its AGV's shift start
-(default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
+``expected_delay``, not added to the arrival. A route leaves at its AGV's shift start or
+when it is available, the later (default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
 is early (it waits). Windows are hard: the search never plans a late start.
 """
 
 from __future__ import annotations
 
 from service.domain.schemas import Cargo, Leg, Load, NodeId, PlanRequest, Route, Visit
+from service.planning.timing import route_start
 
 
 def travel_time(leg: Leg, request: PlanRequest, index: dict[NodeId, int]) -> float:
@@ -36,8 +37,7 @@ def service_time(cargo: Cargo, request: PlanRequest) -> float:
 def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
     """The route with its visits, start_time and end_time."""
     index = {c.id: k for k, c in enumerate(request.cargo, start=1)}
-    agv = next((a for a in request.agvs or [] if a.id == route.agv), None)
-    now = agv.shift.start if agv is not None and agv.shift is not None else 0.0
+    now = route_start(next((a for a in request.agvs or [] if a.id == route.agv), None))
     leaves, delay = now, 0.0
     carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
     weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)

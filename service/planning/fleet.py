@@ -39,6 +39,7 @@ from service.planning.report import PlannedRoute, place_attributes
 from service.planning.underway import Underway, fixed_load, prefix_distance
 
 _EPS = 1e-9
+_MAX_LEG_TIME = 1e12  # as the schema bounds windows: a route's sums of times stay exact
 
 
 def interaction_weights(problem: Problem, request: PlanRequest) -> np.ndarray | None:
@@ -116,6 +117,10 @@ class _Clock:
 
     def __init__(self, problem: Problem, request: PlanRequest, start: np.ndarray, moving: Underway | None):
         self.time = timing.travel_times(problem, request)
+        with np.errstate(invalid="ignore"):
+            if (self.time[np.isfinite(problem.distance)] > _MAX_LEG_TIME).any():
+                raise InvalidRequest("out_of_range", f"legs that take longer than {_MAX_LEG_TIME:g} (distance / "
+                                     "speed, or the given durations)", "cost_model.speed")
         self.service = timing.service_times(problem, request)
         self.ready, self.due = timing.windows(problem, request)
         self.shift = timing.shifts(request)

@@ -15,7 +15,7 @@ import numpy as np
 
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
-from service.domain.schemas import PlanRequest
+from service.domain.schemas import Agv, PlanRequest
 
 
 def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
@@ -60,8 +60,16 @@ def windows(problem: Problem, request: PlanRequest) -> tuple[np.ndarray, np.ndar
 
 
 def shifts(request: PlanRequest) -> np.ndarray:
-    """(K, 2) each AGV's shift: start (default 0) and end (default none)."""
+    """(K, 2) when each AGV's route starts (:func:`route_start`) and by when it must end
+    (its shift's end; default none)."""
     assert request.agvs is not None
-    return np.array([[0.0, np.inf] if a.shift is None else
-                     [a.shift.start, np.inf if a.shift.end is None else a.shift.end] for a in request.agvs],
-                    dtype=np.float64).reshape(len(request.agvs), 2)
+    return np.array([[route_start(a), np.inf if a.shift is None or a.shift.end is None else a.shift.end]
+                     for a in request.agvs], dtype=np.float64).reshape(len(request.agvs), 2)
+
+
+def route_start(agv: Agv | None) -> float:
+    """When an AGV's route starts: its shift's start or when it is available, the later
+    (default 0)."""
+    if agv is None:
+        return 0.0
+    return max(agv.shift.start if agv.shift is not None else 0.0, agv.available_at or 0.0)

@@ -134,3 +134,18 @@ def test_committed_stops_that_miss_their_window_are_a_422(client):
     body = _line({"b": {"due": 5}}, agvs=[{"id": "x", "committed": ["b"]}])
     r = client.post("/v1/plans", json=body)
     assert r.status_code == 422 and "agvs[0].committed" in r.text
+
+
+def test_an_agv_available_later_starts_its_route_then(client):
+    """available_at (issue 23): the route leaves when the AGV is at its start, or at its
+    shift's start if later; alone it gives the plan a clock, with windows it is kept."""
+    body = _line({}, agvs=[{"id": "x", "available_at": 12.0}, {"id": "y", "available_at": 3.0,
+                                                                  "shift": {"start": 7.0}}])
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    starts = {r["agv"]: r["start_time"] for r in plan["routes"]}
+    assert starts.get("x", 12.0) == 12.0 and starts.get("y", 7.0) == 7.0
+    body["cargo"][0]["window"] = {"due": 18.0}  # a is 10 away: only y (there at 17) is in time
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    assert next(r["agv"] for r in plan["routes"] if "a" in r["stops"]) == "y"
