@@ -17,7 +17,7 @@ from tests.recompute import check_plan
 
 def _on_time(routes, time, ready, due, service, shift) -> bool:
     for k, route in enumerate(routes):
-        t, prev = shift[k, 0], 0
+        t, prev = shift[k, 0], 0  # leaves the depot at its shift's start
         for c in route:
             t = max(ready[c], t + service[prev] + time[prev, c])
             if t > due[c] + 1e-9:
@@ -28,7 +28,7 @@ def _on_time(routes, time, ready, due, service, shift) -> bool:
     return True
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(6))
 def test_every_fleet_move_keeps_the_routes_on_time(seed):
     """Random tight windows on asymmetric travel times (which break the triangle inequality):
     whatever the moves, construction and ruin-and-recreate did, every route is on time."""
@@ -43,7 +43,7 @@ def test_every_fleet_move_keeps_the_routes_on_time(seed):
     ready[0], due[0] = -np.inf, np.inf
     service = np.full(m, 5.0)
     service[0] = 0.0
-    shift = np.tile([0.0, 500.0], (k, 1))
+    shift = np.column_stack([rng.uniform(0, 50, k), rng.uniform(350, 500, k)])  # 2-opt* meets other ends
     demand = np.zeros((m, 3))
     demand[1:, 0] = rng.integers(1, 10, m - 1)
     demand[1:, 2] = 1
@@ -57,6 +57,63 @@ def test_every_fleet_move_keeps_the_routes_on_time(seed):
     assert _on_time(res.routes, time, ready, due, service, shift)
     served = sum(len(r) for r in res.routes)
     assert served + len(res.unserved) == m - 1 and served >= (m - 1) // 2
+
+
+def test_each_move_accepted_leaves_every_route_on_time():
+    """Every move kernel on its own, from random plans, on travel times without the
+    triangle inequality and shifts ending apart: whenever a move applies, the plan it
+    leaves is on time (checked here from the routes alone)."""
+    from service.aco.route_search import construct, or_opt, relocate, swap, two_opt, two_opt_star
+    from service.aco.routes import clear, get_routes, new_scratch, new_sol, recount
+
+    rng = np.random.default_rng(7)
+    m, k = 30, 4
+    dist = rng.uniform(5, 50, (m, m))
+    time = dist * rng.uniform(0.3, 1.7, (m, m))
+    np.fill_diagonal(dist, 0.0)
+    np.fill_diagonal(time, 0.0)
+    ready = rng.uniform(0, 200, m)
+    due = ready + rng.uniform(20, 150, m)
+    ready[0], due[0] = -np.inf, np.inf
+    service = np.full(m, 2.0)
+    service[0] = 0.0
+    shift = np.column_stack([np.zeros(k), rng.uniform(250, 400, k)])
+    demand = np.zeros((m, 3))
+    demand[1:, 2] = 1
+    priority = np.ones(m)
+    priority[0] = 0
+    data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32),
+                     np.full((k, 3), np.inf), np.full(k, np.inf), time=time, ready=ready, due=due,
+                     service=service, v_shift=shift)
+    s, x = new_sol(data), new_scratch(data)
+    custs = np.arange(1, m, dtype=np.int32)
+    cand = np.tile(custs, (m, 1))
+    applied = 0
+    for trial in range(60):
+        clear(data, s)
+        construct(data, s, x, np.ones((m, m)), np.ones((m, m)), cand, custs, trial)
+        recount(data, s)
+        assert _on_time(get_routes(data, s), time, ready, due, service, shift)
+        for _ in range(200):
+            served = [c for c in range(1, m) if s.route[c] >= 0]
+            if len(served) < 2:
+                break
+            u, v = (int(c) for c in rng.choice(served, 2, replace=False))
+            kind = int(rng.integers(6))
+            if kind == 0:
+                ok = relocate(data, s, u, v if rng.random() < 0.8 else m + 2 * int(rng.integers(k)))
+            elif kind == 1:
+                ok = swap(data, s, u, v)
+            elif kind == 2:
+                ok = or_opt(data, s, u, int(rng.integers(2, 4)), v, bool(rng.integers(2)))
+            elif kind == 3:
+                ok = s.route[u] == s.route[v] and s.pos[u] < s.pos[v] and two_opt(data, s, u, v)
+            else:
+                ok = two_opt_star(data, s, u, v if kind == 4 else int(s.pred[v]))
+            if ok:
+                applied += 1
+                assert _on_time(get_routes(data, s), time, ready, due, service, shift), (kind, u, v)
+    assert applied > 100
 
 
 def test_windows_without_a_time_matrix_are_refused():
