@@ -140,7 +140,7 @@ class Coolings:
         self.done = 0
         self.coolings = 0  # finished
         self._from, self._length = 0, float(first)
-        self._best_before = float("inf")
+        self._best_before: float | None = float("inf")
         self.converged = False
 
     def add_work(self, steps: int) -> None:
@@ -150,9 +150,11 @@ class Coolings:
         if self.converged:
             return True
         if self.done - self._from < self._length:
+            if self._best_before is None:  # the first best under new costs: what the cooling improves on
+                self._best_before = best_cost
             return False
         self.coolings += 1
-        gain = 1.0 if self._best_before == float("inf") else \
+        gain = 1.0 if self._best_before in (None, float("inf")) else \
             (self._best_before - best_cost) / max(abs(self._best_before), 1e-12)
         if self.coolings >= self.min_coolings and gain < self.tolerance:
             self.converged = True
@@ -167,8 +169,9 @@ class Coolings:
 
     def rebase(self) -> None:
         """The search's costs change (a new phase prices the legs anew): the current
-        cooling's gain cannot be measured, so it does not end the search."""
-        self._best_before = float("inf")
+        cooling's gain is measured from the first best under the new costs (and where that
+        is its last, it does not end the search)."""
+        self._best_before = None
 
     def progress(self) -> float:
         return min(1.0, (self.done - self._from) / self._length)

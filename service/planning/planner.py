@@ -319,8 +319,11 @@ class Planner:
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
         plans = warm_start(request, data, moving)  # the baseline, where there is one
+        phase_clock = _first_cooling(stop, schedule)
         for phase, until in enumerate(bounds):
-            phase_stop = stop if until is None else _Phase(stop, _first_cooling(stop, schedule), until)
+            if until is not None and phase > 0 and phase_clock() >= until:
+                continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
+            phase_stop = stop if until is None else _Phase(stop, phase_clock, until)
             if phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
                 for c in stop.criteria:
                     if isinstance(c, Coolings):

@@ -56,6 +56,24 @@ def test_coolings_count_what_they_are_told_and_stop_when_one_gains_too_little():
     assert stop(1.0)  # and stays so
 
 
+def test_a_cooling_over_new_costs_is_measured_from_its_first_best():
+    """After rebase (a phase prices the legs anew) the cooling's gain counts from the first
+    best it hears under the new costs, not from the old costs' best."""
+    from service.aco import Coolings
+    from service.aco.stop import count_work
+
+    work = Coolings(10, growth=1.0, tolerance=0.01)
+    count_work(work, 10)
+    assert not work(100.0)  # the first cooling always goes on
+    work.rebase()
+    count_work(work, 5)
+    assert not work(150.0)  # dearer costs: this is the reference now
+    count_work(work, 5)
+    assert not work(140.0)  # 6.7% better than 150: goes on
+    count_work(work, 10)
+    assert work(139.9) and work.coolings == 3
+
+
 def test_coolings_refuse_bad_settings():
     from service.aco import Coolings
 
