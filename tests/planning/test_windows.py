@@ -28,6 +28,31 @@ def _on_time(routes, time, ready, due, service, shift) -> bool:
     return True
 
 
+def _windows(rng, m: int, horizon: float, width: tuple[float, float], service: float):
+    """Random windows (ready in [0, horizon), of random width) and one service time; none
+    at the depot, place 0."""
+    ready = rng.uniform(0, horizon, m)
+    due = ready + rng.uniform(*width, m)
+    ready[0], due[0] = -np.inf, np.inf
+    times = np.full(m, service)
+    times[0] = 0.0
+    return ready, due, times
+
+
+def _depot_data(dist, time, ready, due, service, shift, weights=None, capacity=np.inf):
+    """Every place but 0 a customer; every vehicle from and to place 0."""
+    m, k = dist.shape[0], shift.shape[0]
+    demand = np.zeros((m, 3))
+    demand[1:, 0] = 0.0 if weights is None else weights
+    demand[1:, 2] = 1
+    priority = np.ones(m)
+    priority[0] = 0
+    cap = np.full((k, 3), np.inf)
+    cap[:, 0] = capacity
+    return make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
+                     np.full(k, np.inf), time=time, ready=ready, due=due, service=service, v_shift=shift)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_every_fleet_move_keeps_the_routes_on_time(seed):
     """Random tight windows on asymmetric travel times (which break the triangle inequality):
@@ -38,21 +63,9 @@ def test_every_fleet_move_keeps_the_routes_on_time(seed):
     dist = np.abs(xy[:, None] - xy[None]).sum(-1)
     time = dist * rng.uniform(0.5, 1.5, (m, m))  # asymmetric, not a metric
     np.fill_diagonal(time, 0.0)
-    ready = rng.uniform(0, 300, m)
-    due = ready + rng.uniform(10, 80, m)
-    ready[0], due[0] = -np.inf, np.inf
-    service = np.full(m, 5.0)
-    service[0] = 0.0
+    ready, due, service = _windows(rng, m, 300, (10, 80), 5.0)
     shift = np.column_stack([rng.uniform(0, 50, k), rng.uniform(350, 500, k)])  # 2-opt* meets other ends
-    demand = np.zeros((m, 3))
-    demand[1:, 0] = rng.integers(1, 10, m - 1)
-    demand[1:, 2] = 1
-    priority = np.ones(m)
-    priority[0] = 0
-    cap = np.full((k, 3), np.inf)
-    cap[:, 0] = 40
-    data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
-                     np.full(k, np.inf), time=time, ready=ready, due=due, service=service, v_shift=shift)
+    data = _depot_data(dist, time, ready, due, service, shift, weights=rng.integers(1, 10, m - 1), capacity=40)
     res = solve_fleet(data, None, FleetParams(chain=300), MaxIterations(6), seed=seed)
     assert _on_time(res.routes, time, ready, due, service, shift)
     served = sum(len(r) for r in res.routes)
@@ -72,19 +85,9 @@ def test_each_move_accepted_leaves_every_route_on_time():
     time = dist * rng.uniform(0.3, 1.7, (m, m))
     np.fill_diagonal(dist, 0.0)
     np.fill_diagonal(time, 0.0)
-    ready = rng.uniform(0, 200, m)
-    due = ready + rng.uniform(20, 150, m)
-    ready[0], due[0] = -np.inf, np.inf
-    service = np.full(m, 2.0)
-    service[0] = 0.0
+    ready, due, service = _windows(rng, m, 200, (20, 150), 2.0)
     shift = np.column_stack([np.zeros(k), rng.uniform(250, 400, k)])
-    demand = np.zeros((m, 3))
-    demand[1:, 2] = 1
-    priority = np.ones(m)
-    priority[0] = 0
-    data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32),
-                     np.full((k, 3), np.inf), np.full(k, np.inf), time=time, ready=ready, due=due,
-                     service=service, v_shift=shift)
+    data = _depot_data(dist, time, ready, due, service, shift)
     s, x = new_sol(data), new_scratch(data)
     custs = np.arange(1, m, dtype=np.int32)
     cand = np.tile(custs, (m, 1))
