@@ -289,11 +289,13 @@ class Planner:
                                                    int(problem.agv_end[k])], carried=tuple(moving.on_board[k]))
                     for k, (a, stops) in enumerate(zip(agvs, plans))]
 
+        why_full = "capacity, distance or time windows and shifts" if request.timed else "capacity or distance"
+
         def unserved_as_unassigned(places: list[int]) -> list[Unassigned]:
             ids = problem.stop_ids
             left = unassigned + [
                 Unassigned(id=ids[p], reason="fleet_capacity",
-                           message=f"cargo {ids[p]!r}: the fleet is full (capacity or distance) without it")
+                           message=f"cargo {ids[p]!r}: the fleet is full ({why_full}) without it")
                 for p in places
             ]
             order = {c.id: k for k, c in enumerate(request.cargo)}
