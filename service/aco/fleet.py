@@ -107,6 +107,7 @@ def solve_fleet(
     schedule: Callable[[], float] | None = None,
     observer: Callable[[int, float, Callable[[], tuple[list[list[int]], list[int]]]], None] | None = None,
     initial: list[list[int]] | None = None,
+    timed_chain: bool = True,
 ) -> FleetResult:
     """Plan the customers of ``data`` over its vehicles.
 
@@ -133,6 +134,10 @@ def solve_fleet(
         A plan to start from (customer places per vehicle, every vehicle listed): the
         search's current and best plan before the first ants, as a warm start. It must
         keep every vehicle's capacity and distance limit.
+    timed_chain
+        Let the annealing chain grow with the ants' measured time (``params.ant_share``).
+        False keeps it at ``params.chain`` steps, so that a seeded search bounded by
+        iterations is the same on any machine.
     """
     schedule = schedule or (lambda: progress(stop))
     start = time.perf_counter()
@@ -195,7 +200,8 @@ def solve_fleet(
             # After the first iterations the annealing's plan is far better than any ant's,
             # and an ant's local search from scratch costs as much as thousands of steps:
             # the chain grows so that the ants keep a bounded share of the time.
-            steps = max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
+            steps = params.chain if not timed_chain else \
+                max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
             _anneal(data, cur, best, save, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
             local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1

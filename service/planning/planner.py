@@ -321,6 +321,7 @@ class Planner:
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
         plans = warm_start(request, data, moving)  # the baseline, where there is one
+        by_iterations = o.time_limit_ms is None and o.iterations is not None  # the same plan on any machine
         phase_clock = _first_cooling(stop, schedule)
         for phase, until in enumerate(bounds):
             if until is not None and phase > 0 and phase_clock() >= until:
@@ -332,7 +333,8 @@ class Planner:
                         c.rebase()
             result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
                                  seed=seed + phase, schedule=schedule,
-                                 observer=observe if heard is not None else None, initial=plans)
+                                 observer=observe if heard is not None else None, initial=plans,
+                                 timed_chain=not by_iterations)
             done += result.iterations
             plans = result.routes
             if prices is not None:

@@ -318,3 +318,19 @@ def test_a_rerouted_plan_costs_what_the_report_says_and_prices_average():
     priced = prices.data(data)
     assert (priced.cost >= data.cost - 1e-9).all() and (priced.cost > data.cost + 1e-9).any()
     assert (priced.priority == data.priority).all() and (priced.v_cap == data.v_cap).all()
+
+
+def test_a_seeded_fleet_plan_bounded_by_iterations_does_not_depend_on_the_clock(planner, monkeypatch):
+    """The chain grows with the ants' measured time only under a time limit: bounded by
+    iterations alone, a seeded plan is the same however fast the machine (here: however
+    many steps the clock would have asked for)."""
+    import random
+
+    import service.aco.fleet as aco_fleet
+
+    body = fleet_request(40, 4, 3, solver={"iterations": 3, "seed": 5})
+    first = plan(planner, body)
+    monkeypatch.setattr(aco_fleet._Pace, "steps_in", lambda self, seconds: random.randint(0, 50_000))
+    again = plan(planner, body)
+    assert [r["stops"] for r in again["routes"]] == [r["stops"] for r in first["routes"]]
+    assert again["totals"]["cost"] == first["totals"]["cost"]
