@@ -210,13 +210,14 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
 
     carried = [cargo[c] for c in route.get("on_board", [])]
     agv = next((a for a in req.get("agvs") or [] if a["id"] == route["agv"]), {})
+    pace = 1.0 / agv.get("speed", 1.0)
     shift = agv.get("shift") or {}
     now, delay = max(shift.get("start", 0.0), agv.get("available_at") or 0.0), 0.0
     weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
     assert route["start_time"] == now and [v["cargo"] for v in route["visits"]] == route["stops"]
     for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):
         c = cargo[visit["cargo"]]
-        now += travel(leg)
+        now += pace * travel(leg)
         delay += leg["induced_congestion"]
         weight, size = weight + c.get("weight", 0.0), size + c.get("size", 0.0)
         service = c.get("service_time", req.get("cost_model", {}).get("service_time", 0.0))
@@ -229,6 +230,6 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
         assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
         assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": len(carried) + k + 1}
         now = start + service
-    assert route["end_time"] == approx(now + travel(route["legs"][-1]))
+    assert route["end_time"] == approx(now + pace * travel(route["legs"][-1]))
     if shift.get("end") is not None:
         assert route["end_time"] <= shift["end"] + 1e-9, "back after its shift's end"

@@ -95,38 +95,40 @@ def relocate(d, s, u, v):  # pragma: no cover
 @kernel
 def _relocate_on_time(d, s, u, v, pu, x, y, apart):  # pragma: no cover
     """Is the plan on time with u moved from between pu and x to between v and y?"""
+    pu_, pv_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if apart:
-        if not joins(d, s, s.ts[pu], pu, x):
+        if not joins(d, s, s.ts[pu], pu, x, pu_):
             return False
-        tu = arrive(d, s.ts[v], v, u)
-        return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
+        tu = arrive(d, s.ts[v], v, u, pv_)
+        return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pv_)
     if s.pos[v] < s.pos[u]:  # ... v, u, y .. pu, x ...
-        tu = arrive(d, s.ts[v], v, u)
+        tu = arrive(d, s.ts[v], v, u, pu_)
         if tu > d.due[u] + EPS:
             return False
-        return joins(d, s, walk(d, s, tu, u, y, pu, False), pu, x)
-    t = walk(d, s, s.ts[pu], pu, x, v, False)  # ... pu, x .. v, u, y ...
-    tu = arrive(d, t, v, u)
-    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
+        return joins(d, s, walk(d, s, tu, u, y, pu, False, pu_), pu, x, pu_)
+    t = walk(d, s, s.ts[pu], pu, x, v, False, pu_)  # ... pu, x .. v, u, y ...
+    tu = arrive(d, t, v, u, pu_)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pu_)
 
 
 @kernel
 def _swap_on_time(d, s, u, v):  # pragma: no cover
     """Is the plan on time with customers u and v (not adjacent) exchanged?"""
     pu, x, pv, y = s.pred[u], s.succ[u], s.pred[v], s.succ[v]
+    a_, b_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if s.route[u] != s.route[v]:
-        tv = arrive(d, s.ts[pu], pu, v)
-        tu = arrive(d, s.ts[pv], pv, u)
-        return (tv <= d.due[v] + EPS and joins(d, s, tv, v, x)
-                and tu <= d.due[u] + EPS and joins(d, s, tu, u, y))
+        tv = arrive(d, s.ts[pu], pu, v, a_)
+        tu = arrive(d, s.ts[pv], pv, u, b_)
+        return (tv <= d.due[v] + EPS and joins(d, s, tv, v, x, a_)
+                and tu <= d.due[u] + EPS and joins(d, s, tu, u, y, b_))
     if s.pos[u] > s.pos[v]:
         u, v, pu, x, pv, y = v, u, pv, y, pu, x
-    tv = arrive(d, s.ts[pu], pu, v)  # ... pu, v, x .. pv, u, y ...
+    tv = arrive(d, s.ts[pu], pu, v, a_)  # ... pu, v, x .. pv, u, y ...
     if tv > d.due[v] + EPS:
         return False
-    t = walk(d, s, tv, v, x, pv, False)
-    tu = arrive(d, t, pv, u)
-    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y)
+    t = walk(d, s, tv, v, x, pv, False, a_)
+    tu = arrive(d, t, pv, u, a_)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, a_)
 
 
 @inline
@@ -245,12 +247,14 @@ def two_opt_star(d, s, a, b):  # pragma: no cover
 def _tail_on_time(d, s, a, first, last, end, empty):  # pragma: no cover
     """Is a's route on time with its tail after a replaced by first..last (another route's
     tail, its nodes' latest starts counted to that route's end) then ``end``?"""
+    pace = d.v_pace[s.route[a]]
     if empty:
-        return joins(d, s, s.ts[a], a, end)
+        return joins(d, s, s.ts[a], a, end, pace)
     other_end = s.succ[last]
-    if d.loc[other_end] == d.loc[end] and d.due[other_end] == d.due[end]:
-        return joins(d, s, s.ts[a], a, first)  # the same end: the tail's latest starts hold
-    return joins(d, s, walk(d, s, s.ts[a], a, first, last, False), last, end)
+    if (d.loc[other_end] == d.loc[end] and d.due[other_end] == d.due[end]
+            and d.v_pace[s.route[first]] == pace):
+        return joins(d, s, s.ts[a], a, first, pace)  # the same end and pace: the tail's latest starts hold
+    return joins(d, s, walk(d, s, s.ts[a], a, first, last, False, pace), last, end, pace)
 
 
 @kernel
@@ -288,7 +292,7 @@ def two_opt(d, s, u, v):  # pragma: no cover
         return False
     if delta > -EPS:
         return False
-    if d.timed[0] and not joins(d, s, walk(d, s, s.ts[u], u, v, x, True), x, y):
+    if d.timed[0] and not joins(d, s, walk(d, s, s.ts[u], u, v, x, True, d.v_pace[r]), x, y, d.v_pace[r]):
         return False
     _reverse_run(s, x, v)
     _commit(d, s, r, r)
@@ -388,17 +392,18 @@ def _or_opt_on_time(d, s, u, z, v, y, first, last, rev, apart):  # pragma: no co
     in its new order, ``rev``: reversed), before y?"""
     pu = s.pred[u]
     nz = s.succ[z]
+    a_, b_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if apart:
-        if not joins(d, s, s.ts[pu], pu, nz):
+        if not joins(d, s, s.ts[pu], pu, nz, a_):
             return False
-        return joins(d, s, walk(d, s, s.ts[v], v, first, last, rev), last, y)
+        return joins(d, s, walk(d, s, s.ts[v], v, first, last, rev, b_), last, y, b_)
     if v == pu:  # reversed in place: ... pu, z .. u, nz ...
-        return joins(d, s, walk(d, s, s.ts[pu], pu, z, u, True), u, nz)
+        return joins(d, s, walk(d, s, s.ts[pu], pu, z, u, True, a_), u, nz, a_)
     if s.pos[v] < s.pos[u]:  # ... v, chain, y .. pu, nz ...
-        t = walk(d, s, s.ts[v], v, first, last, rev)
-        return joins(d, s, walk(d, s, t, last, y, pu, False), pu, nz)
-    t = walk(d, s, s.ts[pu], pu, nz, v, False)  # ... pu, nz .. v, chain, y ...
-    return joins(d, s, walk(d, s, t, v, first, last, rev), last, y)
+        t = walk(d, s, s.ts[v], v, first, last, rev, a_)
+        return joins(d, s, walk(d, s, t, last, y, pu, False, a_), pu, nz, a_)
+    t = walk(d, s, s.ts[pu], pu, nz, v, False, a_)  # ... pu, nz .. v, chain, y ...
+    return joins(d, s, walk(d, s, t, v, first, last, rev, a_), last, y, a_)
 
 
 @kernel
@@ -525,7 +530,7 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
             if delta < best_delta and (
                 not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
-            ) and (not timed or _fits_between(d, s, a, x, b)):
+            ) and (not timed or _fits_between(d, s, a, x, b, d.v_pace[r])):
                 best_delta = delta
                 best = a
             a = b
@@ -537,17 +542,17 @@ def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
         b = a + 1
         delta = c(d, a, x) + c(d, x, b)
         if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
-                not timed or _fits_between(d, s, a, x, b)):
+                not timed or _fits_between(d, s, a, x, b, d.v_pace[r])):
             best_delta = delta
             best = a
     return best, best_delta
 
 
 @inline
-def _fits_between(d, s, a, x, b):  # pragma: no cover
-    """Is the route on time with x served between its adjacent nodes a and b?"""
-    tx = arrive(d, s.ts[a], a, x)
-    return tx <= d.due[x] + EPS and joins(d, s, tx, x, b)
+def _fits_between(d, s, a, x, b, pace):  # pragma: no cover
+    """Is the route (driven at ``pace``) on time with x served between its adjacent nodes a and b?"""
+    tx = arrive(d, s.ts[a], a, x, pace)
+    return tx <= d.due[x] + EPS and joins(d, s, tx, x, b, pace)
 
 
 @kernel
@@ -734,10 +739,10 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
 
 
 @inline
-def _on_time_next(d, t, cur, j, end):  # pragma: no cover
+def _on_time_next(d, t, cur, j, end, pace):  # pragma: no cover
     """From ``cur`` (service started at t), can j be served on time and the end reached?"""
-    tj = arrive(d, t, cur, j)
-    return tj <= d.due[j] + EPS and arrive(d, tj, j, end) <= d.due[end] + EPS
+    tj = arrive(d, t, cur, j, pace)
+    return tj <= d.due[j] + EPS and arrive(d, tj, j, end, pace) <= d.due[end] + EPS
 
 
 @kernel
@@ -790,7 +795,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                                 and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
                                 and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
                                 and d.cost[lc, j] < 1e17
-                                and (not timed or _on_time_next(d, t, cur, j, end))):
+                                and (not timed or _on_time_next(d, t, cur, j, end, d.v_pace[r]))):
                             wt = tau[lc, j] * eta_b[lc, j] + 1e-300
                     w[q] = wt
                     total += wt
@@ -810,7 +815,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
             if nxt < 0:
                 break
             if timed:
-                t = arrive(d, t, cur, nxt)
+                t = arrive(d, t, cur, nxt, d.v_pace[r])
             s.succ[cur] = nxt
             s.pred[nxt] = cur
             s.route[nxt] = r

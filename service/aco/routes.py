@@ -55,6 +55,7 @@ class FleetData(NamedTuple):
     due: np.ndarray  # (M + 2K,) latest service start per node (an end sentinel: its shift's end)
     svc: np.ndarray  # (M + 2K,) service time per node
     timed: np.ndarray  # (1,) bool: windows or shifts bind, so the kernels keep the clock
+    v_pace: np.ndarray  # (K,) float64 each vehicle's travel time per unit of ``time`` (1 / its speed)
 
 
 class Sol(NamedTuple):
@@ -93,6 +94,7 @@ def make_data(
     due: np.ndarray | None = None,
     service: np.ndarray | None = None,
     v_shift: np.ndarray | None = None,
+    v_speed: np.ndarray | None = None,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
@@ -100,8 +102,9 @@ def make_data(
 
     Time (all optional): ``time`` (M, M) travel times, per place ``ready`` / ``due`` (the
     window service must start in) and ``service`` (its duration), per vehicle ``v_shift``
-    (K, 2) (leaves its start no earlier, is back at its end no later). Without a window or
-    a shift nothing is timed and the kernels keep no clock.
+    (K, 2) (leaves its start no earlier, is back at its end no later) and ``v_speed`` (K,)
+    (a leg takes ``time`` / speed). Without a window or a shift nothing is timed and the
+    kernels keep no clock.
 
     Raises
     ------
@@ -136,7 +139,10 @@ def make_data(
     timed = bool(np.isfinite(ready).any() or np.isfinite(due).any() or np.isfinite(shift).any())
     if timed and (time is None or time.shape != (m, m)):
         raise ValueError(f"windows and shifts need a ({m}, {m}) time matrix")
-    keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift])
+    speed = np.ones(k) if v_speed is None else np.asarray(v_speed, np.float64)
+    if speed.shape != (k,) or not (speed > 0).all():
+        raise ValueError(f"v_speed must be ({k},) and > 0")
+    keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift, speed])
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
     big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
     terminals = np.unique(np.concatenate([v_start, v_end]))
@@ -161,7 +167,7 @@ def make_data(
         v_maxdist=np.ascontiguousarray(v_maxdist, np.float64),
         v_class=v_class.astype(np.int32).reshape(-1),
         time=np.ascontiguousarray(np.where(np.isfinite(time), time, big), np.float64) if timed else np.zeros((1, 1)),
-        ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]),
+        ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]), v_pace=1.0 / speed,
     )
 
 
@@ -280,32 +286,34 @@ def _refresh_times(d, s, r):  # pragma: no cover
     m = d.cost.shape[0]
     x = m + 2 * r
     end = x + 1
+    pace = d.v_pace[r]
     s.ts[x] = d.ready[x]
     while x != end:
         y = s.succ[x]
-        s.ts[y] = arrive(d, s.ts[x], x, y)
+        s.ts[y] = arrive(d, s.ts[x], x, y, pace)
         x = y
     s.tl[end] = d.due[end]
     while x != m + 2 * r:
         p = s.pred[x]
-        s.tl[p] = min(d.due[p], s.tl[x] - d.time[d.loc[p], d.loc[x]] - d.svc[p])
+        s.tl[p] = min(d.due[p], s.tl[x] - pace * d.time[d.loc[p], d.loc[x]] - d.svc[p])
         x = p
 
 
 @inline
-def arrive(d, t, a, b):  # pragma: no cover
-    """When service can start at node b after a's started at t (waiting for b's window)."""
-    return max(d.ready[b], t + d.svc[a] + d.time[d.loc[a], d.loc[b]])
+def arrive(d, t, a, b, pace):  # pragma: no cover
+    """When service can start at node b after a's started at t (waiting for b's window),
+    driven by a vehicle of that ``pace``."""
+    return max(d.ready[b], t + d.svc[a] + pace * d.time[d.loc[a], d.loc[b]])
 
 
 @kernel
-def walk(d, s, t, prev, first, last, rev):  # pragma: no cover
+def walk(d, s, t, prev, first, last, rev, pace):  # pragma: no cover
     """Service start at ``last`` when the run first..last of a route (along succ, or pred
-    with ``rev``) follows node ``prev`` whose service started at t; inf where a node of
-    the run would miss its window."""
+    with ``rev``) follows node ``prev`` whose service started at t, driven at ``pace``;
+    inf where a node of the run would miss its window."""
     x = first
     while True:
-        t = arrive(d, t, prev, x)
+        t = arrive(d, t, prev, x, pace)
         if t > d.due[x] + EPS:
             return np.inf
         if x == last:
@@ -315,10 +323,11 @@ def walk(d, s, t, prev, first, last, rev):  # pragma: no cover
 
 
 @inline
-def joins(d, s, t, prev, b):  # pragma: no cover
+def joins(d, s, t, prev, b, pace):  # pragma: no cover
     """After ``prev`` (service started at t; inf: already late), is b and the rest of its
-    route on time? (A node with nothing due after it has an infinite latest start.)"""
-    return t < np.inf and arrive(d, t, prev, b) <= s.tl[b] + EPS
+    route on time, driven at ``pace`` (b's route's own, whose latest starts ``tl`` are)? A
+    node with nothing due after it has an infinite latest start."""
+    return t < np.inf and arrive(d, t, prev, b, pace) <= s.tl[b] + EPS
 
 
 @kernel

@@ -126,6 +126,8 @@ class Agv(_Strict):
     max_distance: Positive | None = Field(None, description="Longest route it may drive (sum of leg distances)")
     shift: Shift | None = Field(None, description="When it works (its route starts at shift.start); gives the "
                                 "plan a clock")
+    speed: Positive = Field(1.0, ge=1e-6, le=1e6, description="Its speed as a factor of the free-flow speed: each of its legs "
+                            "takes travel time / speed (the congestion delay included)")
     available_at: Time | None = Field(None, description="When it is at its start (an AGV under way: when it "
                                       "gets there); its route starts then, or at its shift's start if later. "
                                       "Gives the plan a clock")

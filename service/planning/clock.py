@@ -6,7 +6,8 @@ free-flow times of its edges plus the congestion delay of the request's own traf
 (Eq. 10 is a delay in time units), or, without a graph, the given duration (default
 distance / speed) plus the given congestion. The delay the other planned routes add (the leg's induced congestion) is
 priced in the cost but is an expectation, not a schedule: it is reported per visit as
-``expected_delay``, not added to the arrival. A route leaves at its AGV's shift start or
+``expected_delay``, not added to the arrival. An AGV with a ``speed`` factor takes each
+leg's time / speed. A route leaves at its AGV's shift start or
 when it is available, the later (default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
 is early (it waits). Windows are hard: the search never plans a late start.
 """
@@ -37,13 +38,15 @@ def service_time(cargo: Cargo, request: PlanRequest) -> float:
 def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
     """The route with its visits, start_time and end_time."""
     index = {c.id: k for k, c in enumerate(request.cargo, start=1)}
-    now = route_start(next((a for a in request.agvs or [] if a.id == route.agv), None))
+    agv = next((a for a in request.agvs or [] if a.id == route.agv), None)
+    now = route_start(agv)
+    pace = 1.0 / agv.speed if agv is not None else 1.0
     leaves, delay = now, 0.0
     carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
     weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)
     visits = []
     for leg, stop in zip(route.legs, route.stops):
-        now += travel_time(leg, request, index)
+        now += pace * travel_time(leg, request, index)
         delay += leg.induced_congestion
         cargo = cargo_of[stop]
         weight, size, items = weight + cargo.weight, size + cargo.size, items + 1
@@ -53,5 +56,5 @@ def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) 
         now = start + service_time(cargo, request)
         visits.append(Visit(cargo=stop, arrival=arrival, wait=start - arrival, start=start, departure=now,
                             expected_delay=delay, late=late, load=Load(weight=weight, size=size, items=items)))
-    end = now + travel_time(route.legs[-1], request, index)
+    end = now + pace * travel_time(route.legs[-1], request, index)
     return route.model_copy(update={"visits": visits, "start_time": leaves, "end_time": end})

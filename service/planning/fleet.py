@@ -124,6 +124,7 @@ class _Clock:
         self.service = timing.service_times(problem, request)
         self.ready, self.due = timing.windows(problem, request)
         self.shift = timing.shifts(request)
+        self.pace = timing.paces(request)
         self.n = problem.n
         if moving is not None:
             for k, stops in enumerate(moving.committed):
@@ -134,7 +135,7 @@ class _Clock:
         """When AGV k leaves the last of its committed stops, served in order from ``place``
         at time t; a committed stop it cannot reach in its window is a 422."""
         for p in stops:
-            t = max(self.ready[p], t + self.time[place, p])
+            t = max(self.ready[p], t + self.pace[k] * self.time[place, p])
             if t > self.due[p] + _EPS:
                 raise InvalidRequest("committed_late", f"AGV {k}'s committed stops cannot all be served inside "
                                      "their windows, in that order", f"agvs[{k}].committed")
@@ -146,14 +147,15 @@ class _Clock:
         """(K, cargo) whether each AGV alone serves each cargo before its due, and (K, cargo)
         whether it then gets back before its shift ends."""
         n = self.n
-        at = np.maximum(self.ready[None, 1:n], self.shift[:, :1] + self.time[start][:, 1:n])
+        pace = self.pace[:, None]
+        at = np.maximum(self.ready[None, 1:n], self.shift[:, :1] + pace * self.time[start][:, 1:n])
         in_window = at <= self.due[None, 1:n] + _EPS
-        back = at + self.service[None, 1:n] + self.time[1:n][:, end].T
+        back = at + self.service[None, 1:n] + pace * self.time[1:n][:, end].T
         return in_window, back <= self.shift[:, 1:] + _EPS
 
     def data(self) -> dict:
         return {"time": self.time, "ready": self.ready, "due": self.due, "service": self.service,
-                "v_shift": self.shift}
+                "v_shift": self.shift, "v_speed": 1.0 / self.pace}
 
 
 class CongestionPrices:

@@ -67,6 +67,12 @@ def shifts(request: PlanRequest) -> np.ndarray:
                      for a in request.agvs], dtype=np.float64).reshape(len(request.agvs), 2)
 
 
+def paces(request: PlanRequest) -> np.ndarray:
+    """(K,) each AGV's travel time per unit of the legs' times: 1 / its speed."""
+    assert request.agvs is not None
+    return np.array([1.0 / a.speed for a in request.agvs], dtype=np.float64)
+
+
 def route_start(agv: Agv | None) -> float:
     """When an AGV's route starts: its shift's start or when it is available, the later
     (default 0)."""

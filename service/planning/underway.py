@@ -143,8 +143,10 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
             if (new_load > data.v_cap[k] + 1e-9).any() or new_dist + data.dist[x, end] > data.v_maxdist[k] + 1e-9:
                 continue
             if timed:
-                at = max(data.ready[x], now + data.svc[node] + data.time[last, x])
-                if at > data.due[x] + 1e-9 or at + data.svc[x] + data.time[x, end] > data.due[m + 2 * k + 1] + 1e-9:
+                pace = data.v_pace[k]
+                at = max(data.ready[x], now + data.svc[node] + pace * data.time[last, x])
+                if (at > data.due[x] + 1e-9
+                        or at + data.svc[x] + pace * data.time[x, end] > data.due[m + 2 * k + 1] + 1e-9):
                     continue
                 now, node = at, x
             load, dist, last = new_load, new_dist, x

@@ -15,15 +15,16 @@ from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
 
-def _on_time(routes, time, ready, due, service, shift) -> bool:
+def _on_time(routes, time, ready, due, service, shift, speed=None) -> bool:
+    pace = 1.0 / (np.ones(len(routes)) if speed is None else speed)
     for k, route in enumerate(routes):
         t, prev = shift[k, 0], 0  # leaves the depot at its shift's start
         for c in route:
-            t = max(ready[c], t + service[prev] + time[prev, c])
+            t = max(ready[c], t + service[prev] + pace[k] * time[prev, c])
             if t > due[c] + 1e-9:
                 return False
             prev = c
-        if route and t + service[prev] + time[prev, 0] > shift[k, 1] + 1e-9:
+        if route and t + service[prev] + pace[k] * time[prev, 0] > shift[k, 1] + 1e-9:
             return False
     return True
 
@@ -39,7 +40,7 @@ def _windows(rng, m: int, horizon: float, width: tuple[float, float], service: f
     return ready, due, times
 
 
-def _depot_data(dist, time, ready, due, service, shift, weights=None, capacity=np.inf):
+def _depot_data(dist, time, ready, due, service, shift, weights=None, capacity=np.inf, speed=None):
     """Every place but 0 a customer; every vehicle from and to place 0."""
     m, k = dist.shape[0], shift.shape[0]
     demand = np.zeros((m, 3))
@@ -50,7 +51,8 @@ def _depot_data(dist, time, ready, due, service, shift, weights=None, capacity=n
     cap = np.full((k, 3), np.inf)
     cap[:, 0] = capacity
     return make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
-                     np.full(k, np.inf), time=time, ready=ready, due=due, service=service, v_shift=shift)
+                     np.full(k, np.inf), time=time, ready=ready, due=due, service=service, v_shift=shift,
+                     v_speed=speed)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -87,7 +89,8 @@ def test_each_move_accepted_leaves_every_route_on_time():
     np.fill_diagonal(time, 0.0)
     ready, due, service = _windows(rng, m, 200, (20, 150), 2.0)
     shift = np.column_stack([np.zeros(k), rng.uniform(250, 400, k)])
-    data = _depot_data(dist, time, ready, due, service, shift)
+    speed = np.array([1.0, 1.0, 0.6, 1.7])  # vehicles apart: 2-opt* and moves between them
+    data = _depot_data(dist, time, ready, due, service, shift, speed=speed)
     s, x = new_sol(data), new_scratch(data)
     custs = np.arange(1, m, dtype=np.int32)
     cand = np.tile(custs, (m, 1))
@@ -96,7 +99,7 @@ def test_each_move_accepted_leaves_every_route_on_time():
         clear(data, s)
         construct(data, s, x, np.ones((m, m)), np.ones((m, m)), cand, custs, trial)
         recount(data, s)
-        assert _on_time(get_routes(data, s), time, ready, due, service, shift)
+        assert _on_time(get_routes(data, s), time, ready, due, service, shift, speed)
         for _ in range(200):
             served = [c for c in range(1, m) if s.route[c] >= 0]
             if len(served) < 2:
@@ -115,7 +118,7 @@ def test_each_move_accepted_leaves_every_route_on_time():
                 ok = two_opt_star(data, s, u, v if kind == 4 else int(s.pred[v]))
             if ok:
                 applied += 1
-                assert _on_time(get_routes(data, s), time, ready, due, service, shift), (kind, u, v)
+                assert _on_time(get_routes(data, s), time, ready, due, service, shift, speed), (kind, u, v)
     assert applied > 100
 
 
@@ -209,3 +212,14 @@ def test_an_agv_available_later_starts_its_route_then(client):
     plan = client.post("/v1/plans", json=body).json()
     check_plan(body, plan)
     assert next(r["agv"] for r in plan["routes"] if "a" in r["stops"]) == "y"
+
+
+def test_a_faster_agv_reaches_what_a_slower_one_cannot(client):
+    """speed: an AGV's legs take their time / speed; d (40 away, due 25) is for the fast one."""
+    body = _line({"d": {"due": 25.0}}, agvs=[{"id": "slow"}, {"id": "fast", "speed": 2.0}])
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    assert next(r["agv"] for r in plan["routes"] if "d" in r["stops"]) == "fast"
+    body["agvs"][1]["speed"] = 1.0
+    plan = client.post("/v1/plans", json=body).json()
+    assert [u["reason"] for u in plan["unassigned"]] == ["time_window"]
