@@ -95,40 +95,40 @@ def relocate(d, s, u, v):  # pragma: no cover
 @kernel
 def _relocate_on_time(d, s, u, v, pu, x, y, apart):  # pragma: no cover
     """Is the plan on time with u moved from between pu and x to between v and y?"""
-    pu_, pv_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
+    pace_u, pace_v = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if apart:
-        if not joins(d, s, s.ts[pu], pu, x, pu_):
+        if not joins(d, s, s.ts[pu], pu, x, pace_u):
             return False
-        tu = arrive(d, s.ts[v], v, u, pv_)
-        return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pv_)
+        tu = arrive(d, s.ts[v], v, u, pace_v)
+        return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pace_v)
     if s.pos[v] < s.pos[u]:  # ... v, u, y .. pu, x ...
-        tu = arrive(d, s.ts[v], v, u, pu_)
+        tu = arrive(d, s.ts[v], v, u, pace_u)
         if tu > d.due[u] + EPS:
             return False
-        return joins(d, s, walk(d, s, tu, u, y, pu, False, pu_), pu, x, pu_)
-    t = walk(d, s, s.ts[pu], pu, x, v, False, pu_)  # ... pu, x .. v, u, y ...
-    tu = arrive(d, t, v, u, pu_)
-    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pu_)
+        return joins(d, s, walk(d, s, tu, u, y, pu, False, pace_u), pu, x, pace_u)
+    t = walk(d, s, s.ts[pu], pu, x, v, False, pace_u)  # ... pu, x .. v, u, y ...
+    tu = arrive(d, t, v, u, pace_u)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pace_u)
 
 
 @kernel
 def _swap_on_time(d, s, u, v):  # pragma: no cover
     """Is the plan on time with customers u and v (not adjacent) exchanged?"""
     pu, x, pv, y = s.pred[u], s.succ[u], s.pred[v], s.succ[v]
-    a_, b_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
+    pace_u, pace_v = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if s.route[u] != s.route[v]:
-        tv = arrive(d, s.ts[pu], pu, v, a_)
-        tu = arrive(d, s.ts[pv], pv, u, b_)
-        return (tv <= d.due[v] + EPS and joins(d, s, tv, v, x, a_)
-                and tu <= d.due[u] + EPS and joins(d, s, tu, u, y, b_))
+        tv = arrive(d, s.ts[pu], pu, v, pace_u)
+        tu = arrive(d, s.ts[pv], pv, u, pace_v)
+        return (tv <= d.due[v] + EPS and joins(d, s, tv, v, x, pace_u)
+                and tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pace_v))
     if s.pos[u] > s.pos[v]:
         u, v, pu, x, pv, y = v, u, pv, y, pu, x
-    tv = arrive(d, s.ts[pu], pu, v, a_)  # ... pu, v, x .. pv, u, y ...
+    tv = arrive(d, s.ts[pu], pu, v, pace_u)  # ... pu, v, x .. pv, u, y ...
     if tv > d.due[v] + EPS:
         return False
-    t = walk(d, s, tv, v, x, pv, False, a_)
-    tu = arrive(d, t, pv, u, a_)
-    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, a_)
+    t = walk(d, s, tv, v, x, pv, False, pace_u)
+    tu = arrive(d, t, pv, u, pace_u)
+    return tu <= d.due[u] + EPS and joins(d, s, tu, u, y, pace_u)
 
 
 @inline
@@ -392,18 +392,18 @@ def _or_opt_on_time(d, s, u, z, v, y, first, last, rev, apart):  # pragma: no co
     in its new order, ``rev``: reversed), before y?"""
     pu = s.pred[u]
     nz = s.succ[z]
-    a_, b_ = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
+    pace_u, pace_v = d.v_pace[s.route[u]], d.v_pace[s.route[v]]
     if apart:
-        if not joins(d, s, s.ts[pu], pu, nz, a_):
+        if not joins(d, s, s.ts[pu], pu, nz, pace_u):
             return False
-        return joins(d, s, walk(d, s, s.ts[v], v, first, last, rev, b_), last, y, b_)
+        return joins(d, s, walk(d, s, s.ts[v], v, first, last, rev, pace_v), last, y, pace_v)
     if v == pu:  # reversed in place: ... pu, z .. u, nz ...
-        return joins(d, s, walk(d, s, s.ts[pu], pu, z, u, True, a_), u, nz, a_)
+        return joins(d, s, walk(d, s, s.ts[pu], pu, z, u, True, pace_u), u, nz, pace_u)
     if s.pos[v] < s.pos[u]:  # ... v, chain, y .. pu, nz ...
-        t = walk(d, s, s.ts[v], v, first, last, rev, a_)
-        return joins(d, s, walk(d, s, t, last, y, pu, False, a_), pu, nz, a_)
-    t = walk(d, s, s.ts[pu], pu, nz, v, False, a_)  # ... pu, nz .. v, chain, y ...
-    return joins(d, s, walk(d, s, t, v, first, last, rev, a_), last, y, a_)
+        t = walk(d, s, s.ts[v], v, first, last, rev, pace_u)
+        return joins(d, s, walk(d, s, t, last, y, pu, False, pace_u), pu, nz, pace_u)
+    t = walk(d, s, s.ts[pu], pu, nz, v, False, pace_u)  # ... pu, nz .. v, chain, y ...
+    return joins(d, s, walk(d, s, t, v, first, last, rev, pace_u), last, y, pace_u)
 
 
 @kernel

@@ -64,7 +64,8 @@ def _first_cooling(stop: MultipleCriteria, schedule: Callable[[], float]) -> Cal
     coolings = [c for c in stop.criteria if isinstance(c, Coolings)]
     if not coolings:
         return schedule
-    return lambda: max(schedule() if coolings[0].coolings == 0 else 1.0, 0.0)
+    first = coolings[0]
+    return lambda: schedule() if first.coolings == 0 else 1.0
 
 
 class _Phase:
