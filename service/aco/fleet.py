@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.aco.colony import _normalise_eta
-from service.aco.route_search import construct, local_search, ruin_recreate
+from service.aco.route_search import construct, drop_late_orders, local_search, order_descent, ruin_recreate
 from service.aco.routes import (
     FleetData,
     Sol,
@@ -157,6 +157,8 @@ def solve_fleet(
     np.fill_diagonal(adj_score, -1.0)  # each customer first in its own list
     adj = custs[np.argsort(adj_score[:, custs], axis=1, kind="stable")].astype(np.int32)
 
+    paired = bool(data.paired[0])
+    descend = order_descent if paired else local_search  # the moves of local_search would part orders
     ants = [new_sol(data) for _ in range(params.n_ants)]
     cur, save = new_sol(data), new_sol(data)
     best = new_sol(data)
@@ -183,10 +185,12 @@ def solve_fleet(
             clear(data, ant)
             construct(data, ant, scratch, tau, eta_b, cand, custs, int(rng.integers(2**31)))
             recount(data, ant)
+            if paired:
+                drop_late_orders(data, ant)
         ants.sort(key=_ordered)
         if params.local_search:
             for ant in ants[: params.ls_ants]:
-                local_search(data, ant, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
+                descend(data, ant, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             ants.sort(key=_ordered)
         t_ants = time.perf_counter() - t_ants
         it_best = ants[0]
@@ -203,7 +207,7 @@ def solve_fleet(
             steps = params.chain if not timed_chain else \
                 max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
             _anneal(data, cur, best, save, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
-            local_search(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
+            descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
         if observer is not None:

@@ -28,6 +28,7 @@ from service.aco.routes import (
     copy_sol,
     dd,
     arrive,
+    dist_ok,
     fits,
     inline,
     joins,
@@ -37,6 +38,7 @@ from service.aco.routes import (
     refresh,
     walk,
 )
+from service.aco.insertion import best_insertion, best_order_insertion, insert, insert_order, remove
 
 # ------------------------------------------------------------------ moves
 
@@ -47,11 +49,6 @@ def _commit(d, s, r1, r2):  # pragma: no cover
     refresh(d, s, r1)
     if r2 != r1:
         refresh(d, s, r2)
-
-
-@kernel
-def _dist_ok(d, s, r, extra):  # pragma: no cover
-    return s.rdist[r] + extra <= d.v_maxdist[r] + EPS
 
 
 @inline
@@ -70,11 +67,11 @@ def relocate(d, s, u, v):  # pragma: no cover
     if ru != rv:
         if not fits(d, s, rv, d.demand[lu, 0], d.demand[lu, 1], d.demand[lu, 2]):
             return False
-        if not _dist_ok(d, s, rv, dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
+        if not dist_ok(d, s, rv, dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
             return False
-        if not _dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)):
+        if not dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)):
             return False
-    elif not _dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)
+    elif not dist_ok(d, s, ru, dd(d, pu, x) - dd(d, pu, u) - dd(d, u, x)
                       + dd(d, v, u) + dd(d, u, y) - dd(d, v, y)):
         return False
     if delta > -EPS:
@@ -154,9 +151,9 @@ def swap(d, s, u, v):  # pragma: no cover
         w2 = d.demand[lv, 2] - d.demand[lu, 2]
         if not fits(d, s, ru, w0, w1, w2) or not fits(d, s, rv, -w0, -w1, -w2):
             return False
-        if not _dist_ok(d, s, ru, du) or not _dist_ok(d, s, rv, dv):
+        if not dist_ok(d, s, ru, du) or not dist_ok(d, s, rv, dv):
             return False
-    elif not _dist_ok(d, s, ru, du + dv):
+    elif not dist_ok(d, s, ru, du + dv):
         return False
     if delta > -EPS:
         return False
@@ -288,7 +285,7 @@ def two_opt(d, s, u, v):  # pragma: no cover
              + s.ccr[v] - s.ccr[x] - s.cc[v] + s.cc[x])
     extra = (dd(d, u, v) + dd(d, x, y) - dd(d, u, x) - dd(d, v, y)
              + s.cdr[v] - s.cdr[x] - s.cd[v] + s.cd[x])
-    if not _dist_ok(d, s, r, extra):
+    if not dist_ok(d, s, r, extra):
         return False
     if delta > -EPS:
         return False
@@ -350,9 +347,9 @@ def or_opt(d, s, u, length, v, rev):  # pragma: no cover
         w2 = s.cl[z, 2] - s.cl[pu, 2]
         if not fits(d, s, rv, w0, w1, w2):
             return False
-        if not _dist_ok(d, s, ru, ext_u) or not _dist_ok(d, s, rv, ext_v):
+        if not dist_ok(d, s, ru, ext_u) or not dist_ok(d, s, rv, ext_v):
             return False
-    elif not _dist_ok(d, s, ru, ext_u + ext_v):
+    elif not dist_ok(d, s, ru, ext_u + ext_v):
         return False
     if delta > -EPS:
         return False
@@ -482,99 +479,78 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
     return moves
 
 
-# ------------------------------------------------------------------ ruin and recreate
-
-
 @kernel
-def _remove(d, s, x):  # pragma: no cover
-    """Unserve customer x (its route's sums are refreshed by the caller)."""
-    p = s.pred[x]
-    y = s.succ[x]
-    s.succ[p] = y
-    s.pred[y] = p
-    s.route[x] = -1
-    s.succ[x] = -1
-    s.pred[x] = -1
-    s.obj[0] += d.priority[d.loc[x]]
-
-
-@kernel
-def _best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
-    """Cheapest feasible node to insert customer x after (-1: none), and its delta.
-
-    Each position is skipped with probability ``blink`` (SISR's blinks); the gaps
-    between blinks are drawn geometrically, one random number per blink."""
+def order_descent(d, s, x, nbr, order, max_rounds):  # pragma: no cover
+    """The local search of plans with transport orders (``local_search``'s signature; its
+    moves would part a pick from its drop): each customer, a transport order as one,
+    leaves its place for the cheapest feasible one anywhere, first improvement, until
+    none improves. Returns the moves applied."""
     m = d.cost.shape[0]
-    lx = d.loc[x]
-    w0 = d.demand[lx, 0]
-    w1 = d.demand[lx, 1]
-    w2 = d.demand[lx, 2]
-    best = -1
-    best_delta = np.inf
-    timed = d.timed[0]
-    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
-    gap = _blink_gap(log_keep)
+    moves = 0
+    for _ in range(max_rounds):
+        before = moves
+        for u in order:
+            r = s.route[u]
+            if r < 0 or d.pck[u] >= 0:
+                continue  # unserved, or a drop: it moves with its pick
+            q = d.dlv[u]
+            a0 = s.pred[u]
+            b0 = -1 if q < 0 else s.pred[q]
+            was = s.rcost[r]
+            remove(d, s, u)
+            if q >= 0:
+                remove(d, s, q)
+            refresh(d, s, r)
+            gain = was - s.rcost[r]
+            n_empty = _empty_routes(d, s, x)
+            a = -1
+            b = -1
+            delta = np.inf
+            if on_time(d, s, r):  # travel times without the triangle inequality
+                if q >= 0:
+                    a, b, delta = best_order_insertion(d, s, u, 0.0, n_empty, x.empties)
+                else:
+                    a, delta = best_insertion(d, s, u, 0.0, n_empty, x.empties)
+            if a < 0 or delta >= gain - EPS * max(1.0, abs(gain)):
+                a, b = a0, (a0 if b0 == u else b0)  # back where it was
+            else:
+                moves += 1
+            if q >= 0:
+                insert_order(d, s, u, a, b)
+            else:
+                insert(d, s, u, a)
+        if moves == before:
+            break
+    return moves
+
+
+@kernel
+def drop_late_orders(d, s):  # pragma: no cover
+    """Make every route feasible by unserving customers from its end (a transport order
+    as one) while it carries too much, drives too far or is late: an ant's routes with
+    transport orders are built on checks that look one order ahead only."""
+    m = d.cost.shape[0]
     for r in range(d.v_cap.shape[0]):
-        if s.rlen[r] == 0 or not fits(d, s, r, w0, w1, w2):
-            continue
-        limited = d.v_maxdist[r] < np.inf
-        a = m + 2 * r
-        end = a + 1
-        while a != end:
-            b = s.succ[a]
-            gap -= 1
-            if gap < 0:
-                gap = _blink_gap(log_keep)
-                a = b
-                continue
-            delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
-            if delta < best_delta and (
-                not limited or _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
-            ) and (not timed or _fits_between(d, s, a, x, b, d.v_pace[r])):
-                best_delta = delta
-                best = a
-            a = b
-    for q in range(n_empty):
-        a = empties[q]
-        r = s.route[a]
-        if not fits(d, s, r, w0, w1, w2):
-            continue
-        b = a + 1
-        delta = c(d, a, x) + c(d, x, b)
-        if delta < best_delta and _dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
-                not timed or _fits_between(d, s, a, x, b, d.v_pace[r])):
-            best_delta = delta
-            best = a
-    return best, best_delta
-
-
-@inline
-def _fits_between(d, s, a, x, b, pace):  # pragma: no cover
-    """Is the route (driven at ``pace``) on time with x served between its adjacent nodes a and b?"""
-    tx = arrive(d, s.ts[a], a, x, pace)
-    return tx <= d.due[x] + EPS and joins(d, s, tx, x, b, pace)
+        start = m + 2 * r
+        while s.rlen[r] > 0 and not _route_ok(d, s, r):
+            y = s.pred[start + 1]
+            z = d.dlv[y] if d.dlv[y] >= 0 else d.pck[y]
+            remove(d, s, y)
+            if z >= 0 and s.route[z] >= 0:
+                remove(d, s, z)
+            refresh(d, s, r)
 
 
 @kernel
-def _blink_gap(log_keep):  # pragma: no cover
-    """Positions to take before the next blink: geometric with P(blink) = 1 - e^log_keep."""
-    if log_keep == 0.0:
-        return 1 << 62
-    return int(np.log(1.0 - np.random.random()) / log_keep)
+def _route_ok(d, s, r):  # pragma: no cover
+    start = d.cost.shape[0] + 2 * r
+    for q in range(3):
+        if s.cm[start, q] > d.v_cap[r, q] + EPS:
+            return False
+    return s.rdist[r] <= d.v_maxdist[r] + EPS and on_time(d, s, r)
 
 
-@kernel
-def _insert(d, s, x, a):  # pragma: no cover
-    """Serve customer x just after node a."""
-    r = s.route[a]
-    b = s.succ[a]
-    s.succ[a] = x
-    s.pred[x] = a
-    s.succ[x] = b
-    s.pred[b] = x
-    s.route[x] = r
-    s.obj[0] -= d.priority[d.loc[x]]
-    refresh(d, s, r)
+# ------------------------------------------------------------------ ruin and recreate
 
 
 @kernel
@@ -636,7 +612,9 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     """
     if seed >= 0:
         np.random.seed(seed)
+    m = d.cost.shape[0]
     k = d.v_cap.shape[0]
+    paired = d.paired[0]
     ruined = x.ruined
     pending = x.pending
     best_unserved = best.obj[0]
@@ -687,10 +665,19 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                 while s.pos[y] > first_pos:
                     y = s.pred[y]
                 for _ in range(length):
+                    if y >= m:
+                        break  # a string that took drops with it ran into the route's end
                     nxt = s.succ[y]
-                    _remove(d, s, y)
+                    remove(d, s, y)
                     pending[np_] = y
                     np_ += 1
+                    z = d.dlv[y] if d.dlv[y] >= 0 else d.pck[y]
+                    if paired and z >= 0 and s.route[z] >= 0:  # a transport order leaves whole
+                        if z == nxt:
+                            nxt = s.succ[z]
+                        remove(d, s, z)
+                        pending[np_] = z
+                        np_ += 1
                     y = nxt
                 refresh(d, s, r)
                 if not on_time(d, s, r):  # travel times without the triangle inequality
@@ -711,10 +698,17 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
         _sort_for_recreate(d, pending, x.keys, np_, how)
         for q in range(np_):
             z = pending[q]
+            if d.pck[z] >= 0:
+                continue  # a drop goes in with its pick
             n_empty = _empty_routes(d, s, x)
-            a, _delta = _best_insertion(d, s, z, blink, n_empty, x.empties)
+            if d.dlv[z] >= 0:
+                a, b, _delta = best_order_insertion(d, s, z, blink, n_empty, x.empties)
+                if a >= 0:
+                    insert_order(d, s, z, a, b)
+                continue
+            a, _delta = best_insertion(d, s, z, blink, n_empty, x.empties)
             if a >= 0:
-                _insert(d, s, z, a)
+                insert(d, s, z, a)
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False
@@ -745,6 +739,13 @@ def _on_time_next(d, t, cur, j, end, pace):  # pragma: no cover
     return tj <= d.due[j] + EPS and arrive(d, tj, j, end, pace) <= d.due[end] + EPS
 
 
+@inline
+def _drop_reachable(d, t, cur, p, pace):  # pragma: no cover
+    """From ``cur`` (service started at t), can pick p and then its drop be served on time?"""
+    tp = arrive(d, t, cur, p, pace)
+    return arrive(d, tp, p, d.dlv[p], pace) <= d.due[d.dlv[p]] + EPS
+
+
 @kernel
 def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
     """One ant builds routes vehicle by vehicle (vehicles in random order).
@@ -753,6 +754,9 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
     probability proportional to tau * eta_b among the unvisited customers of the place's
     candidate list that fit the vehicle's remaining capacity and distance; only when none
     does it draw over all such customers; when there are none it closes the route.
+    With transport orders a drop is a candidate once its pick is on board, a pick only
+    where its drop could follow it on time, and a route closes only once all it picked
+    is dropped (drops it cannot make on time are then unserved by :func:`drop_late_orders`).
     ``s`` must be cleared; its sums are counted by the caller (``recount``).
     """
     np.random.seed(seed)
@@ -768,6 +772,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
         vehicles[j] = t
     ncust = custs.shape[0]
     timed = d.timed[0]
+    paired = d.paired[0]
     w = x.w
     left = ncust
     for r in vehicles:
@@ -780,6 +785,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
         load1 = 0.0
         load2 = 0.0
         dist = 0.0
+        on_board = 0  # transport orders picked and not yet dropped
         while left > 0:
             lc = d.loc[cur]
             nxt = -1
@@ -789,13 +795,15 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                 for q in range(size):
                     j = cand[lc, q] if phase == 0 else custs[q]
                     wt = 0.0
-                    if j >= 0 and s.route[j] < 0 and d.priority[j] > 0:
+                    if j >= 0 and s.route[j] < 0 and d.priority[j] > 0 and (
+                            not paired or d.pck[j] < 0 or s.route[d.pck[j]] == r):  # a drop: its pick on board
                         if (load0 + d.demand[j, 0] <= d.v_cap[r, 0] + EPS
                                 and load1 + d.demand[j, 1] <= d.v_cap[r, 1] + EPS
                                 and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
                                 and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
                                 and d.cost[lc, j] < 1e17
-                                and (not timed or _on_time_next(d, t, cur, j, end, d.v_pace[r]))):
+                                and (not timed or _on_time_next(d, t, cur, j, end, d.v_pace[r]))
+                                and (not paired or d.dlv[j] < 0 or _drop_reachable(d, t, cur, j, d.v_pace[r]))):
                             wt = tau[lc, j] * eta_b[lc, j] + 1e-300
                     w[q] = wt
                     total += wt
@@ -812,8 +820,16 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                                 nxt = cand[lc, q] if phase == 0 else custs[q]
                                 break
                     break
+            if nxt < 0 and on_board > 0:  # drops it cannot make on time: the caller unserves them
+                for q in range(ncust):
+                    j = custs[q]
+                    if s.route[j] < 0 and d.pck[j] >= 0 and s.route[d.pck[j]] == r:
+                        nxt = j
+                        break
             if nxt < 0:
                 break
+            if paired:
+                on_board += 1 if d.dlv[nxt] >= 0 else (-1 if d.pck[nxt] >= 0 else 0)
             if timed:
                 t = arrive(d, t, cur, nxt, d.v_pace[r])
             s.succ[cur] = nxt

@@ -56,6 +56,9 @@ class FleetData(NamedTuple):
     svc: np.ndarray  # (M + 2K,) service time per node
     timed: np.ndarray  # (1,) bool: windows or shifts bind, so the kernels keep the clock
     v_pace: np.ndarray  # (K,) float64 each vehicle's travel time per unit of ``time`` (1 / its speed)
+    dlv: np.ndarray  # (M,) int32 a transport order's pick: the place of its drop; -1 otherwise
+    pck: np.ndarray  # (M,) int32 a transport order's drop: the place of its pick; -1 otherwise
+    paired: np.ndarray  # (1,) bool: transport orders, so load on board rises and falls along a route
 
 
 class Sol(NamedTuple):
@@ -77,6 +80,7 @@ class Sol(NamedTuple):
     obj: np.ndarray  # (1,) unserved priority
     ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
     tl: np.ndarray  # (V,) latest service start at the node that keeps the rest on time
+    cm: np.ndarray  # (V, 3) most on board from the node to its route's end (problems with transport orders)
 
 
 def make_data(
@@ -95,6 +99,7 @@ def make_data(
     service: np.ndarray | None = None,
     v_shift: np.ndarray | None = None,
     v_speed: np.ndarray | None = None,
+    drop_of: np.ndarray | None = None,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
@@ -105,6 +110,11 @@ def make_data(
     (K, 2) (leaves its start no earlier, is back at its end no later) and ``v_speed`` (K,)
     (a leg takes ``time`` / speed). Without a window or a shift nothing is timed and the
     kernels keep no clock.
+
+    Transport orders: ``drop_of`` (M,) gives a pick's drop place (-1 for every other place).
+    The pick and its drop are served by one vehicle, the pick first; the drop's ``demand``
+    is the pick's negated, so a route's prefix loads are what it has on board, and
+    capacity holds at every moment.
 
     Raises
     ------
@@ -142,6 +152,7 @@ def make_data(
     speed = np.ones(k) if v_speed is None else np.asarray(v_speed, np.float64)
     if speed.shape != (k,) or not (speed > 0).all():
         raise ValueError(f"v_speed must be ({k},) and > 0")
+    dlv, pck = _pairs(drop_of, demand, priority, m)
     keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift, speed])
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
     big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
@@ -168,7 +179,24 @@ def make_data(
         v_class=v_class.astype(np.int32).reshape(-1),
         time=np.ascontiguousarray(np.where(np.isfinite(time), time, big), np.float64) if timed else np.zeros((1, 1)),
         ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]), v_pace=1.0 / speed,
+        dlv=dlv, pck=pck, paired=np.array([bool((dlv >= 0).any())]),
     )
+
+
+def _pairs(drop_of: np.ndarray | None, demand: np.ndarray, priority: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(dlv, pck): each pick's drop and each drop's pick, -1 elsewhere, checked."""
+    dlv = np.full(m, -1, np.int32) if drop_of is None else np.asarray(drop_of, np.int32)
+    if dlv.shape != (m,) or dlv.max(initial=-1) >= m:
+        raise ValueError(f"drop_of must be ({m},) with places below {m} or -1")
+    pck = np.full(m, -1, np.int32)
+    picks = np.flatnonzero(dlv >= 0)
+    drops = dlv[picks]
+    pck[drops] = picks
+    if len(np.unique(drops)) != len(drops) or (dlv[drops] >= 0).any() or (drops == picks).any():
+        raise ValueError("each drop belongs to one pick and is not itself a pick")
+    if not np.allclose(demand[drops], -demand[picks]) or ((priority[picks] > 0) != (priority[drops] > 0)).any():
+        raise ValueError("a drop's demand must be its pick's negated, and both planned or neither")
+    return dlv, pck
 
 
 class Scratch(NamedTuple):
@@ -205,6 +233,7 @@ def new_sol(data: FleetData) -> Sol:
         load=np.zeros((k, 3)), rdist=np.zeros(k), rcost=np.zeros(k), rlen=np.zeros(k, np.int32),
         obj=np.zeros(1),
         ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
+        cm=np.zeros((v if data.paired[0] else 1, 3)),
     )
     clear(data, s)
     return s
@@ -278,6 +307,22 @@ def refresh(d, s, r):  # pragma: no cover
     s.rlen[r] = k - 1
     if d.timed[0]:
         _refresh_times(d, s, r)
+    if d.paired[0]:
+        _refresh_peaks(d, s, r)
+
+
+@kernel
+def _refresh_peaks(d, s, r):  # pragma: no cover
+    """Route r's most on board from each node to its end (backwards)."""
+    m = d.cost.shape[0]
+    x = m + 2 * r + 1
+    for q in range(3):
+        s.cm[x, q] = s.cl[x, q]
+    while x != m + 2 * r:
+        p = s.pred[x]
+        for q in range(3):
+            s.cm[p, q] = max(s.cl[p, q], s.cm[x, q])
+        x = p
 
 
 @kernel
@@ -355,6 +400,12 @@ def fits(d, s, r, w0, w1, w2):  # pragma: no cover
 
 
 @kernel
+def dist_ok(d, s, r, extra):  # pragma: no cover
+    """Would route r driving ``extra`` more stay within its vehicle's distance limit?"""
+    return s.rdist[r] + extra <= d.v_maxdist[r] + EPS
+
+
+@kernel
 def plan_cost(s):  # pragma: no cover
     """The sum of the leg costs."""
     return s.rcost.sum()
@@ -398,6 +449,7 @@ def copy_sol(src, dst):  # pragma: no cover
     _copy(src.obj, dst.obj)
     _copy(src.ts, dst.ts)
     _copy(src.tl, dst.tl)
+    _copy(src.cm, dst.cm)
 
 
 @kernel

@@ -1,0 +1,236 @@
+"""Where a customer, or a transport order's pick and drop, can go: cheapest feasible
+insertion, insertion and removal on multi-route solutions.
+
+A customer inserted after node a raises the load on board from a to its route's end; a
+transport order (pick p after a, its drop q after b, b at or after a) raises it only
+between them. Without transport orders the load only grows along a route, so a route's
+final load bounds every moment and one check per route suffices; with them each node
+keeps the most on board from it to the end (``Sol.cm``), and an order's insertion walks
+b forwards from a, carrying the largest load and the pushed service starts between the
+two, so every pair of positions of a route is priced and checked in O(len^2) (the
+standard pair insertion of pickup-and-delivery heuristics). Pure numerics (numba).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, joins, kernel, inline, refresh
+
+
+@kernel
+def remove(d, s, x):  # pragma: no cover
+    """Unserve customer x (its route's sums are refreshed by the caller)."""
+    p = s.pred[x]
+    y = s.succ[x]
+    s.succ[p] = y
+    s.pred[y] = p
+    s.route[x] = -1
+    s.succ[x] = -1
+    s.pred[x] = -1
+    s.obj[0] += d.priority[d.loc[x]]
+
+
+@kernel
+def _link(d, s, x, a):  # pragma: no cover
+    """Serve customer x just after node a (links only)."""
+    r = s.route[a]
+    b = s.succ[a]
+    s.succ[a] = x
+    s.pred[x] = a
+    s.succ[x] = b
+    s.pred[b] = x
+    s.route[x] = r
+    s.obj[0] -= d.priority[d.loc[x]]
+
+
+@kernel
+def insert(d, s, x, a):  # pragma: no cover
+    """Serve customer x just after node a."""
+    _link(d, s, x, a)
+    refresh(d, s, s.route[a])
+
+
+@kernel
+def insert_order(d, s, p, a, b):  # pragma: no cover
+    """Serve pick p just after node a and its drop just after node b (b == a: right after p)."""
+    _link(d, s, p, a)
+    _link(d, s, d.dlv[p], p if b == a else b)
+    refresh(d, s, s.route[a])
+
+
+@inline
+def fits_between(d, s, a, x, b, pace):  # pragma: no cover
+    """Is the route (driven at ``pace``) on time with x served between its adjacent nodes a and b?"""
+    tx = arrive(d, s.ts[a], a, x, pace)
+    return tx <= d.due[x] + EPS and joins(d, s, tx, x, b, pace)
+
+
+@inline
+def room_after(d, s, r, a, w0, w1, w2):  # pragma: no cover
+    """With transport orders: is there room for (w0, w1, w2) more on board from node a of
+    route r to its end?"""
+    return (s.cm[a, 0] + w0 <= d.v_cap[r, 0] + EPS and s.cm[a, 1] + w1 <= d.v_cap[r, 1] + EPS
+            and s.cm[a, 2] + w2 <= d.v_cap[r, 2] + EPS)
+
+
+@kernel
+def blink_gap(log_keep):  # pragma: no cover
+    """Positions to take before the next blink: geometric with P(blink) = 1 - e^log_keep."""
+    if log_keep == 0.0:
+        return 1 << 62
+    return int(np.log(1.0 - np.random.random()) / log_keep)
+
+
+@kernel
+def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
+    """Cheapest feasible node to insert customer x after (-1: none), and its delta.
+
+    Each position is skipped with probability ``blink`` (SISR's blinks); the gaps
+    between blinks are drawn geometrically, one random number per blink."""
+    m = d.cost.shape[0]
+    lx = d.loc[x]
+    w0 = d.demand[lx, 0]
+    w1 = d.demand[lx, 1]
+    w2 = d.demand[lx, 2]
+    best = -1
+    best_delta = np.inf
+    timed = d.timed[0]
+    paired = d.paired[0]
+    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
+    gap = blink_gap(log_keep)
+    for r in range(d.v_cap.shape[0]):
+        if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)):
+            continue
+        limited = d.v_maxdist[r] < np.inf
+        a = m + 2 * r
+        end = a + 1
+        while a != end:
+            b = s.succ[a]
+            gap -= 1
+            if gap < 0:
+                gap = blink_gap(log_keep)
+                a = b
+                continue
+            delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
+            if delta < best_delta and (
+                not limited or dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
+            ) and (not timed or fits_between(d, s, a, x, b, d.v_pace[r])) and (
+                    not paired or room_after(d, s, r, a, w0, w1, w2)):
+                best_delta = delta
+                best = a
+            a = b
+    for q in range(n_empty):
+        a = empties[q]
+        r = s.route[a]
+        if not fits(d, s, r, w0, w1, w2):
+            continue
+        b = a + 1
+        delta = c(d, a, x) + c(d, x, b)
+        if delta < best_delta and dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
+                not timed or fits_between(d, s, a, x, b, d.v_pace[r])):
+            best_delta = delta
+            best = a
+    return best, best_delta
+
+
+@kernel
+def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
+    """Cheapest feasible places for a transport order: (a, b, delta), its pick to go after
+    node a and its drop after node b (b == a: right after the pick); a = -1: none.
+
+    For each a (blinked as in :func:`best_insertion`) b walks forwards while the load
+    between the two (raised by the order's) fits and the pushed service starts stay in
+    their windows: once either fails, no later b can succeed."""
+    m = d.cost.shape[0]
+    q = d.dlv[p]
+    w0 = d.demand[p, 0]
+    w1 = d.demand[p, 1]
+    w2 = d.demand[p, 2]
+    best_a = -1
+    best_b = -1
+    best_delta = np.inf
+    timed = d.timed[0]
+    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
+    gap = blink_gap(log_keep)
+    for r in range(d.v_cap.shape[0]):
+        if s.rlen[r] == 0:
+            continue
+        pace = d.v_pace[r]
+        a = m + 2 * r
+        end = a + 1
+        while a != end:
+            sa = s.succ[a]
+            gap -= 1
+            if gap < 0:
+                gap = blink_gap(log_keep)
+                a = sa
+                continue
+            h0 = s.cl[a, 0]
+            h1 = s.cl[a, 1]
+            h2 = s.cl[a, 2]
+            if (h0 + w0 > d.v_cap[r, 0] + EPS or h1 + w1 > d.v_cap[r, 1] + EPS
+                    or h2 + w2 > d.v_cap[r, 2] + EPS):
+                a = sa
+                continue
+            tp = 0.0
+            if timed:
+                tp = arrive(d, s.ts[a], a, p, pace)
+                if tp > d.due[p] + EPS:
+                    a = sa
+                    continue
+            pick = c(d, a, p) + c(d, p, sa) - c(d, a, sa)
+            pick_dist = dd(d, a, p) + dd(d, p, sa) - dd(d, a, sa)
+            # The drop right after the pick.
+            delta = c(d, a, p) + c(d, p, q) + c(d, q, sa) - c(d, a, sa)
+            if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, sa) - dd(d, a, sa)):
+                if not timed or _drop_fits(d, s, tp, p, q, sa, pace):
+                    best_delta = delta
+                    best_a = a
+                    best_b = a
+            # The drop after a later node b.
+            t = tp
+            prev = p
+            b = sa
+            while b != end:
+                h0 = max(h0, s.cl[b, 0])
+                h1 = max(h1, s.cl[b, 1])
+                h2 = max(h2, s.cl[b, 2])
+                if (h0 + w0 > d.v_cap[r, 0] + EPS or h1 + w1 > d.v_cap[r, 1] + EPS
+                        or h2 + w2 > d.v_cap[r, 2] + EPS):
+                    break
+                if timed:
+                    t = arrive(d, t, prev, b, pace)
+                    if t > d.due[b] + EPS:
+                        break
+                sb = s.succ[b]
+                delta = pick + c(d, b, q) + c(d, q, sb) - c(d, b, sb)
+                if delta < best_delta and dist_ok(d, s, r, pick_dist + dd(d, b, q) + dd(d, q, sb) - dd(d, b, sb)):
+                    if not timed or _drop_fits(d, s, t, b, q, sb, pace):
+                        best_delta = delta
+                        best_a = a
+                        best_b = b
+                prev = b
+                b = sb
+            a = sa
+    for k in range(n_empty):
+        a = empties[k]
+        r = s.route[a]
+        if not fits(d, s, r, w0, w1, w2):
+            continue
+        e = a + 1
+        delta = c(d, a, p) + c(d, p, q) + c(d, q, e) - c(d, a, e)
+        if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, e) - dd(d, a, e)):
+            if not timed or (arrive(d, s.ts[a], a, p, d.v_pace[r]) <= d.due[p] + EPS and _drop_fits(
+                    d, s, arrive(d, s.ts[a], a, p, d.v_pace[r]), p, q, e, d.v_pace[r])):
+                best_delta = delta
+                best_a = a
+                best_b = a
+    return best_a, best_b, best_delta
+
+
+@inline
+def _drop_fits(d, s, t, prev, q, nxt, pace):  # pragma: no cover
+    """After ``prev`` (service started at t), is drop q on time, and the rest of the route from ``nxt``?"""
+    tq = arrive(d, t, prev, q, pace)
+    return tq <= d.due[q] + EPS and joins(d, s, tq, q, nxt, pace)
