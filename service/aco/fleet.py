@@ -173,6 +173,8 @@ def solve_fleet(
         if len(initial) != data.v_cap.shape[0]:
             raise ValueError(f"initial must list {data.v_cap.shape[0]} routes, got {len(initial)}")
         set_routes(data, best, initial)
+        if paired:  # an order's pick left without its drop may have made a route late or full
+            drop_late_orders(data, best)
         copy_sol(best, cur)
         have_best = True
     stale = iteration = 0

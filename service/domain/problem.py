@@ -1,7 +1,8 @@
 """One conversion step: a validated request -> problem data with fixed dtypes.
 
 *Places* are indexed 0..P-1: the depot at 0, the cargo in request order after it
-(together the *stops*, 0..n-1), then the AGV starts and ends that are not the depot.
+(together the *stops*, 0..n-1), then the AGV starts and ends that are not the depot,
+then one place per transport order's drop (``Cargo.deliver_to``), in request order.
 """
 
 from __future__ import annotations
@@ -40,6 +41,19 @@ class Problem:
     paths: PlacePaths | None = None  # one row per place
     agv_start: np.ndarray | None = None  # (K,) place of each AGV's start (fleet requests)
     agv_end: np.ndarray | None = None  # (K,) place of each AGV's end
+    drop_place: np.ndarray | None = None  # (n,) each transport order's drop place, -1 for other stops
+    attributes: np.ndarray | None = None  # (P, 3) size, weight, special of each place (Eq. 7)
+    owner: np.ndarray | None = None  # (P,) the stop (1..n-1) each cargo place, a drop too, belongs to; else -1
+
+    def cargo_at(self, place: int) -> int:
+        """The stop (1..n-1) a cargo place belongs to, its drop included; -1 for a terminal
+        or the depot."""
+        if self.owner is not None:
+            return int(self.owner[place])
+        return place if 0 < place < self.n else -1
+
+    def is_drop(self, place: int) -> bool:
+        return place >= self.n and self.cargo_at(place) > 0
 
     @property
     def n(self) -> int:
@@ -78,7 +92,9 @@ class Problem:
         return replace(
             self, distance=self.distance[:n, :n], congestion=self.congestion[:n, :n], cost=self.cost[:n, :n],
             stop_nodes=self.stop_nodes[:n] if self.stop_nodes is not None else None,
-            contracted=None, paths=None, agv_start=None, agv_end=None,
+            contracted=None, paths=None, agv_start=None, agv_end=None, drop_place=None,
+            attributes=self.attributes[:n] if self.attributes is not None else None,
+            owner=self.owner[:n] if self.owner is not None else None,
         )
 
 
@@ -190,6 +206,8 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
             end = start if agv.end is None else _terminal(agv.end, places, metric, graph, node_of, f"agvs[{k}].end")
             agv_start[k], agv_end[k] = start, end
 
+    drop_place = _drops(request, places, metric, graph, node_of)
+
     paths = contracted = None
     place_nodes = None
     if metric == "graph":
@@ -209,13 +227,19 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
 
     extra = len(places.extra)
     c = request.cost_model
-    pad = lambda v, fill: np.concatenate([v, np.full(extra, fill)])  # noqa: E731
-    hand = cm.handling(
-        distance, pad(size, cm.DEPOT_SIZE), pad(weight, cm.DEPOT_WEIGHT), pad(special, cm.DEPOT_SPECIAL),
-        c.alpha, c.beta, c.gamma,
-    )
+    # A terminal counts as the depot in Eq. 7; a transport order's drop as its cargo.
+    attributes = np.empty((n + extra, 3))
+    attributes[:n] = tensor[:, 3:6]
+    attributes[n:] = (cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL)
+    orders = np.flatnonzero(drop_place >= 0)
+    attributes[drop_place[orders]] = tensor[orders, 3:6]
+    hand = cm.handling(distance, attributes[:, 0], attributes[:, 1], attributes[:, 2], c.alpha, c.beta, c.gamma)
     cost = cm.leg_cost(hand, congestion, out=hand)  # in the handling's own buffer
     _check_finite(distance, cost, request, metric, graph)
+    for k in orders:
+        if not np.isfinite(distance[k, drop_place[k]]):
+            raise InvalidRequest("unreachable", f"cargo {request.cargo[k - 1].id!r}: its deliver_to cannot be "
+                                 "reached from where it is picked", f"cargo[{k - 1}].deliver_to")
     return Problem(
         stop_ids=[DEPOT] + [cg.id for cg in request.cargo],
         cargo_tensor=tensor,
@@ -228,7 +252,40 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         paths=paths,
         agv_start=agv_start,
         agv_end=agv_end,
+        drop_place=drop_place,
+        attributes=attributes,
+        owner=_owners(n, n + extra, drop_place),
     )
+
+
+def _owners(n: int, places: int, drop_place: np.ndarray) -> np.ndarray:
+    owner = np.full(places, -1, np.int64)
+    owner[1:n] = np.arange(1, n)
+    orders = np.flatnonzero(drop_place >= 0)
+    owner[drop_place[orders]] = orders
+    return owner
+
+
+def _drops(request: PlanRequest, places: _Places, metric: str, graph, node_of) -> np.ndarray:
+    """(n,) the place of each transport order's drop (one place each, after the terminals),
+    -1 for the other stops."""
+    out = np.full(len(request.cargo) + 1, -1, np.int64)
+    for k, c in enumerate(request.cargo):
+        where, field = c.deliver_to, f"cargo[{k}].deliver_to"
+        if where is None:
+            continue
+        if metric == "matrix":
+            raise InvalidRequest("unsupported", "transport orders need positions (a warehouse or coordinates): "
+                                 "a matrix has no row for their drops", field)
+        if isinstance(where, Point):
+            if metric == "graph":
+                raise InvalidRequest("deliver_to_not_node", "with metric 'graph' deliver_to must be a node id", field)
+            out[k + 1] = places.add(("drop", k), (where.x, where.y, where.z))
+        elif graph is None:
+            raise InvalidRequest("missing_warehouse", "a node id needs a warehouse", field)
+        else:
+            out[k + 1] = places.add(("drop", k), node_of(where, field))
+    return out
 
 
 def _check_ids(request: PlanRequest) -> None:
@@ -357,7 +414,10 @@ def _check_finite(distance: np.ndarray, cost: np.ndarray, request: PlanRequest, 
         bad = ~((distance * legs <= _MAX_PLAN_FIGURE) & (cost * legs <= _MAX_PLAN_FIGURE))
     row = int(np.argmax(bad.sum(axis=1) + bad.sum(axis=0)))  # the stop far from all the others
     n = len(request.cargo) + 1
-    field = "depot" if row == 0 else (f"cargo[{row - 1}]" if row < n else "agvs")
+    orders = [k for k, cg in enumerate(request.cargo) if cg.deliver_to is not None]
+    first_drop = distance.shape[0] - len(orders)  # the drops' places come last
+    field = ("depot" if row == 0 else f"cargo[{row - 1}]" if row < n else
+             f"cargo[{orders[row - first_drop]}].deliver_to" if row >= first_drop else "agvs")
     what = "matrix entries" if metric == "matrix" else "coordinates"
     raise InvalidRequest("out_of_range", f"{what} so large that the plan's sums of distances or costs "
                          "would exceed 1e15", field)

@@ -98,6 +98,13 @@ class Cargo(_Strict):
     )
     window: Window | None = Field(None, description="When its service must start (hard: a cargo no AGV can "
                                   "serve inside it is unassigned, reason time_window); gives the plan a clock")
+    deliver_to: NodeId | Point | None = Field(
+        None, description="Makes the cargo a transport order: picked where it is, dropped here (a node id; a point "
+        "without a graph) later on the same route. Its AGV's capacity then holds for the load on board at every "
+        "moment. Gives the plan a clock (visits say what is picked, dropped and on board)")
+    deliver_window: Window | None = Field(None, description="When the drop's service must start (with deliver_to)")
+    deliver_service_time: Time | None = Field(None, description="Time the drop takes (with deliver_to; default "
+                                              "cost_model.service_time)")
 
     @model_validator(mode="after")
     def _one_position(self) -> Cargo:
@@ -105,15 +112,17 @@ class Cargo(_Strict):
             raise ValueError("give either 'node' or coordinates, not both")
         if (self.x is None) != (self.y is None):
             raise ValueError("coordinates need both 'x' and 'y'")
+        if self.deliver_to is None and (self.deliver_window is not None or self.deliver_service_time is not None):
+            raise ValueError("deliver_window and deliver_service_time describe a drop: give deliver_to")
         return self
 
 
 class Capacity(_Strict):
     """What one AGV carries at most; a missing dimension is unlimited."""
 
-    weight: NonNegative | None = Field(None, description="Sum of its cargo's weight")
-    size: NonNegative | None = Field(None, description="Sum of its cargo's size")
-    items: int | None = Field(None, ge=0, description="Number of cargo")
+    weight: NonNegative | None = Field(None, description="Sum of the weight of the cargo on board")
+    size: NonNegative | None = Field(None, description="Sum of the size of the cargo on board")
+    items: int | None = Field(None, ge=0, description="Number of cargo on board")
 
 
 class Agv(_Strict):
@@ -225,13 +234,18 @@ class PlanRequest(_Strict):
         return ("service_time" in self.cost_model.model_fields_set
                 or any(c.service_time is not None for c in self.cargo)
                 or (self.matrix is not None and self.matrix.duration is not None)
-                or self.timed or any(a.available_at is not None for a in self.agvs or []))
+                or self.timed or self.transport or any(a.available_at is not None for a in self.agvs or []))
 
     @property
     def timed(self) -> bool:
         """Whether times constrain the plan: a cargo's window or an AGV's shift."""
-        return any(c.window is not None for c in self.cargo) or any(
+        return any(c.window is not None or c.deliver_window is not None for c in self.cargo) or any(
             a.shift is not None for a in self.agvs or [])
+
+    @property
+    def transport(self) -> bool:
+        """Whether some cargo is a transport order (``deliver_to``)."""
+        return any(c.deliver_to is not None for c in self.cargo)
 
 
 # ---------------------------------------------------------------- response
@@ -278,7 +292,8 @@ class Visit(BaseModel):
     """One stop of a route on the plan's clock (time units of the request's free-flow times)."""
 
     cargo: NodeId
-    kind: Literal["pick"] = "pick"
+    kind: Literal["pick", "drop"] = Field("pick", description="pick: the cargo is loaded (every cargo's first "
+                                          "visit); drop: a transport order's cargo is unloaded at its deliver_to")
     arrival: float = Field(description="When the AGV arrives: the previous departure plus the leg's travel "
                            "time (free-flow times plus the congestion delay of the request's traffic)")
     wait: float = Field(description="Time waiting before service starts (none without time windows)")
@@ -292,9 +307,11 @@ class Visit(BaseModel):
 
 class Route(BaseModel):
     agv: NodeId = Field(description="The AGV's id (0 for a request without agvs)")
-    stops: list[NodeId]
+    stops: list[NodeId] = Field(description="Cargo ids in visiting order; a transport order's id appears twice, "
+                                "its pick then its drop")
     legs: list[Leg]
-    load: Load
+    load: Load = Field(description="All it carries over the route (each cargo once); with transport orders the "
+                       "most on board at once is in its visits")
     distance: float
     congestion: float
     induced_congestion: float

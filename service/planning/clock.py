@@ -9,7 +9,9 @@ priced in the cost but is an expectation, not a schedule: it is reported per vis
 ``expected_delay``, not added to the arrival. An AGV with a ``speed`` factor takes each
 leg's time / speed. A route leaves at its AGV's shift start or
 when it is available, the later (default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
-is early (it waits). Windows are hard: the search never plans a late start.
+is early (it waits). Windows are hard: the search never plans a late start. A transport
+order's id comes twice in a route's stops: its pick (loaded), then its drop (unloaded,
+with its deliver_window and deliver_service_time).
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ def travel_time(leg: Leg, request: PlanRequest, index: dict[NodeId, int]) -> flo
     return leg.distance / request.cost_model.speed + own
 
 
-def service_time(cargo: Cargo, request: PlanRequest) -> float:
-    return cargo.service_time if cargo.service_time is not None else request.cost_model.service_time
+def service_time(cargo: Cargo, request: PlanRequest, drop: bool = False) -> float:
+    """How long serving the cargo takes (``drop``: its transport order's drop)."""
+    own = cargo.deliver_service_time if drop else cargo.service_time
+    return own if own is not None else request.cost_model.service_time
 
 
 def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) -> Route:
@@ -44,17 +48,21 @@ def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) 
     leaves, delay = now, 0.0
     carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
     weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)
-    visits = []
+    visits, picked = [], set()
     for leg, stop in zip(route.legs, route.stops):
         now += pace * travel_time(leg, request, index)
         delay += leg.induced_congestion
         cargo = cargo_of[stop]
-        weight, size, items = weight + cargo.weight, size + cargo.size, items + 1
-        arrival, window = now, cargo.window
+        drop = stop in picked  # a transport order's second visit
+        picked.add(stop)
+        sign = -1 if drop else 1
+        weight, size, items = weight + sign * cargo.weight, size + sign * cargo.size, items + sign
+        arrival, window = now, cargo.deliver_window if drop else cargo.window
         start = max(arrival, window.ready) if window is not None else arrival
         late = max(0.0, start - window.due) if window is not None and window.due is not None else 0.0
-        now = start + service_time(cargo, request)
-        visits.append(Visit(cargo=stop, arrival=arrival, wait=start - arrival, start=start, departure=now,
-                            expected_delay=delay, late=late, load=Load(weight=weight, size=size, items=items)))
+        now = start + service_time(cargo, request, drop)
+        visits.append(Visit(cargo=stop, kind="drop" if drop else "pick", arrival=arrival, wait=start - arrival,
+                            start=start, departure=now, expected_delay=delay, late=late,
+                            load=Load(weight=weight, size=size, items=items)))
     end = now + pace * travel_time(route.legs[-1], request, index)
     return route.model_copy(update={"visits": visits, "start_time": leaves, "end_time": end})

@@ -47,7 +47,7 @@ def estimate(request: PlanRequest) -> Estimate:
         for where in (agv.start, agv.end):
             if where is not None:
                 terminals.add((where.x, where.y, where.z) if isinstance(where, Point) else where)
-    places = 1 + len(request.cargo) + len(terminals)
+    places = 1 + len(request.cargo) + len(terminals) + sum(c.deliver_to is not None for c in request.cargo)
     wh = request.warehouse
     if wh is None:
         seconds = _S_PER_PAIR_METRIC * places * places

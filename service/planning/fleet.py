@@ -68,6 +68,9 @@ def fleet_data(problem: Problem, request: PlanRequest,
     demand[1:n, 0] = [c.weight for c in request.cargo]
     demand[1:n, 1] = [c.size for c in request.cargo]
     demand[1:n, 2] = 1.0
+    drop = problem.drop_place if problem.drop_place is not None else np.full(n, -1)
+    orders = np.flatnonzero(drop >= 0)
+    demand[drop[orders]] = -demand[orders]  # a drop unloads what its pick loaded
 
     start, end = problem.agv_start.copy(), problem.agv_end
     if moving is not None:
@@ -78,10 +81,12 @@ def fleet_data(problem: Problem, request: PlanRequest,
                 start[k] = moving.committed[k][-1]
     clock = _Clock(problem, request, start, moving) if request.timed else None
     fits = (demand[None, 1:n, :] <= cap[:, None, :] + _EPS).all(axis=2)  # (K, cargo)
-    out, back = problem.distance[start][:, 1:n], problem.distance[1:n][:, end].T
+    last = np.where(drop >= 0, drop, np.arange(n))[1:]  # where a cargo leaves the AGV: its drop, or the end
+    out, back = problem.distance[start][:, 1:n], problem.distance[last][:, end].T
+    carry = problem.distance[np.arange(1, n), last]  # pick -> drop (0 without a drop)
     reach = np.isfinite(out) & np.isfinite(back)
-    within = out + back <= max_distance[:, None] + _EPS
-    in_window, in_shift = clock.alone(start, end) if clock is not None else (True, True)
+    within = out + carry[None, :] + back <= max_distance[:, None] + _EPS
+    in_window, in_shift = clock.alone(start, end, drop) if clock is not None else (True, True)
     unassigned: list[Unassigned] = []
     plannable = np.zeros(n - 1, dtype=bool)
     fixed = moving.fixed if moving is not None else set()
@@ -104,10 +109,15 @@ def fleet_data(problem: Problem, request: PlanRequest,
         unassigned.append(Unassigned(id=c.id, reason=reason, message=f"cargo {c.id!r}: {why}"))
     priority = np.zeros(p)
     priority[1:n] = np.where(plannable, [c.priority for c in request.cargo], 0.0)
+    # An order's pick and drop share its priority, so that an unserved order counts it once.
+    priority[orders] /= 2.0
+    priority[drop[orders]] = priority[orders]
+    drop_of = np.full(p, -1, np.int32)
+    drop_of[orders] = drop[orders]
 
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
                      end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None,
-                     **(clock.data() if clock is not None else {}))
+                     **(clock.data() if clock is not None else {}), drop_of=drop_of)
     return data, unassigned
 
 
@@ -143,14 +153,20 @@ class _Clock:
             place = p
         return t
 
-    def alone(self, start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(K, cargo) whether each AGV alone serves each cargo before its due, and (K, cargo)
-        whether it then gets back before its shift ends."""
+    def alone(self, start: np.ndarray, end: np.ndarray, drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, cargo) whether each AGV alone serves each cargo (a transport order: its pick,
+        then its drop) before its due, and (K, cargo) whether it then gets back before its
+        shift ends."""
         n = self.n
         pace = self.pace[:, None]
         at = np.maximum(self.ready[None, 1:n], self.shift[:, :1] + pace * self.time[start][:, 1:n])
         in_window = at <= self.due[None, 1:n] + _EPS
-        back = at + self.service[None, 1:n] + pace * self.time[1:n][:, end].T
+        last = np.where(drop >= 0, drop, np.arange(n))[1:]
+        picks = np.arange(1, n)
+        at_drop = np.maximum(self.ready[None, last], at + self.service[None, picks] + pace * self.time[picks, last])
+        at_drop = np.where(last == picks, at, at_drop)  # no drop: the pick is the last of it
+        in_window &= at_drop <= self.due[None, last] + _EPS
+        back = at_drop + self.service[None, last] + pace * self.time[last][:, end].T
         return in_window, back <= self.shift[:, 1:] + _EPS
 
     def data(self) -> dict:
@@ -172,11 +188,7 @@ class CongestionPrices:
         assert w is not None and c is not None and problem.paths is not None
         self.problem, self.request = problem, request
         self.w_chain = c.per_chain(g, w)
-        k, n = problem.n_places, problem.n
-        self.size, self.weight, self.special = (np.full(k, fill) for fill in
-                                                (cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL))
-        t = problem.cargo_tensor
-        self.size[1:n], self.weight[1:n], self.special[1:n] = t[1:, 3], t[1:, 4], t[1:, 5]
+        self.size, self.weight, self.special = problem.attributes.T
         self.mean: np.ndarray | None = None
         self.updates = 0
 
@@ -199,7 +211,7 @@ class CongestionPrices:
         start, end = base.loc[k::2], base.loc[k + 1::2]
         moving = (base.cost[start, end] > 0) & (start != end)  # their empty route was kept as a real leg
         return make_data(cost, distance, base.demand, base.priority, start, end, base.v_cap, base.v_maxdist,
-                         moving)
+                         moving, drop_of=base.dlv)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:

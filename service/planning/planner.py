@@ -138,7 +138,7 @@ class Planner:
                 raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
             self.models.get(request.solver.model_version)
         check_baseline(request)
-        request = one_agv_if_timed(request)
+        request = fleet_of_one_if_needed(request)
         problem = build_problem(request)
         if request.agvs is not None:
             fleet.fleet_data(problem, request, underway(problem, request))
@@ -168,7 +168,7 @@ class Planner:
         start = time.perf_counter() if start is None else start
         check_limits(self.settings, request)
         check_baseline(request)
-        request = one_agv_if_timed(request)
+        request = fleet_of_one_if_needed(request)
         opts = request.solver
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
         limit_ms = time_limit_ms(self.settings, request)
@@ -365,10 +365,11 @@ class Planner:
         )
 
 
-def one_agv_if_timed(request: PlanRequest) -> PlanRequest:
-    """A request with time windows but no AGVs is planned as a fleet of one (only the fleet
-    search keeps a clock): one AGV with no capacity limit, starting and ending at the depot."""
-    if request.agvs is not None or not request.timed:
+def fleet_of_one_if_needed(request: PlanRequest) -> PlanRequest:
+    """A request with time windows or transport orders but no AGVs is planned as a fleet of
+    one (only the fleet search keeps a clock and orders): one AGV with no capacity limit,
+    starting and ending at the depot."""
+    if request.agvs is not None or not (request.timed or request.transport):
         return request
     return request.model_copy(update={"agvs": [Agv(id=0)]})
 

@@ -84,10 +84,10 @@ def report(
             legs = [_metric_leg(problem, r, k, i, j) for k, (i, j) in enumerate(pairwise(r.places))]
         else:
             legs = _graph_legs(problem, request, r, arcs[q], own[q], total, kappa)
-        cargo = [request.cargo[p - 1] for p in (*r.carried, *r.stops)]
+        cargo = [request.cargo[p - 1] for p in (*r.carried, *r.stops) if not problem.is_drop(p)]
         out.append(Route(
             agv=r.agv,
-            stops=[problem.stop_ids[p] for p in r.stops],
+            stops=[problem.stop_ids[problem.cargo_at(p)] for p in r.stops],
             on_board=[problem.stop_ids[p] for p in r.carried] if r.carried else None,
             legs=legs,
             load=Load(weight=sum(c.weight for c in cargo), size=sum(c.size for c in cargo), items=len(cargo)),
@@ -125,17 +125,16 @@ def _name(problem: Problem, route: PlannedRoute, place: int, end: bool) -> NodeI
     """Leg ends: cargo ids, 'depot', or the AGV's own 'start' / 'end' elsewhere."""
     if place == 0:
         return DEPOT
-    if place < problem.n:
-        return problem.stop_ids[place]
+    if problem.cargo_at(place) > 0:  # a cargo's pick or its drop
+        return problem.stop_ids[problem.cargo_at(place)]
     return "end" if end else "start"
 
 
 def place_attributes(problem: Problem, place: int) -> tuple[float, float, float]:
-    """(size, weight, special) of a place; terminals count as the depot does (Eq. 7)."""
-    if 0 < place < problem.n:
-        t = problem.cargo_tensor[place]
-        return float(t[3]), float(t[4]), float(t[5])
-    return cm.DEPOT_SIZE, cm.DEPOT_WEIGHT, cm.DEPOT_SPECIAL
+    """(size, weight, special) of a place; terminals count as the depot does (Eq. 7), a
+    transport order's drop as its cargo."""
+    size, weight, special = problem.attributes[place]
+    return float(size), float(weight), float(special)
 
 
 _EDGE_FIELDS = ("source", "target", "edge", "length", "free_flow_time", "traffic", "congestion")

@@ -15,7 +15,7 @@ import numpy as np
 
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
-from service.domain.schemas import Agv, PlanRequest
+from service.domain.schemas import Agv, Cargo, PlanRequest
 
 
 def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
@@ -45,18 +45,31 @@ def service_times(problem: Problem, request: PlanRequest) -> np.ndarray:
     out = np.zeros(problem.n_places)
     default = request.cost_model.service_time
     out[1:problem.n] = [default if c.service_time is None else c.service_time for c in request.cargo]
+    for k, c in _orders(problem, request):
+        out[problem.drop_place[k]] = default if c.deliver_service_time is None else c.deliver_service_time
     return out
 
 
 def windows(problem: Problem, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:
-    """(P,) ready and (P,) due of each place's window (open where none is given)."""
+    """(P,) ready and (P,) due of each place's window (open where none is given; a drop's
+    is its cargo's deliver_window)."""
     ready = np.full(problem.n_places, -np.inf)
     due = np.full(problem.n_places, np.inf)
     for k, c in enumerate(request.cargo, start=1):
         if c.window is not None:
             ready[k] = c.window.ready
             due[k] = np.inf if c.window.due is None else c.window.due
+    for k, c in _orders(problem, request):
+        if c.deliver_window is not None:
+            w, q = c.deliver_window, problem.drop_place[k]
+            ready[q], due[q] = w.ready, np.inf if w.due is None else w.due
     return ready, due
+
+
+def _orders(problem: Problem, request: PlanRequest) -> list[tuple[int, Cargo]]:
+    """(stop, cargo) of each transport order."""
+    return [(k, c) for k, c in enumerate(request.cargo, start=1) if c.deliver_to is not None] \
+        if problem.drop_place is not None else []
 
 
 def shifts(request: PlanRequest) -> np.ndarray:

@@ -52,6 +52,9 @@ def underway(problem: Problem, request: PlanRequest) -> Underway:
                     raise InvalidRequest("unknown_cargo", f"{cid!r} is not a cargo of this request", field)
                 if cid in seen:
                     raise InvalidRequest("duplicate_cargo", f"cargo {cid!r} is already {seen[cid]}", field)
+                if request.cargo[place[cid] - 1].deliver_to is not None:
+                    raise InvalidRequest("unsupported", f"cargo {cid!r} is a transport order: an AGV under way "
+                                         "with one on board or committed cannot be planned yet", field)
                 seen[cid] = f"in agvs[{k}].{what}"
                 places.append(place[cid])
             out[what].append(places)
@@ -122,7 +125,8 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
     """The baseline as the search's first plan: each AGV's baseline stops that are still
     the search's to plan, in order, as long as its capacity, distance and (for a timed
     plan) the windows and its shift allow (what does not fit is left for the search to
-    place). None without a baseline."""
+    place); a transport order's id in a baseline route stands for its pick, then its drop.
+    None without a baseline."""
     if request.baseline is None:
         return None
     assert request.agvs is not None
@@ -136,8 +140,10 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
         timed = bool(data.timed[0])
         for cid in routes.get(agv.id, []):
             x = place.get(cid)
-            if x is None or x in used or data.priority[x] <= 0:
-                continue  # gone, twice, on board, committed, or unplannable
+            if x is not None and x in used and x in stops and data.dlv[x] >= 0 and int(data.dlv[x]) not in used:
+                x = int(data.dlv[x])  # a transport order's second stop: its drop, after its pick
+            if x is None or x in used or data.priority[x] <= 0 or data.pck[x] >= 0 and int(data.pck[x]) not in stops:
+                continue  # gone, twice, on board, committed, unplannable, or a drop before its pick
             new_load = load + data.demand[x]
             new_dist = dist + data.dist[last, x]
             if (new_load > data.v_cap[k] + 1e-9).any() or new_dist + data.dist[x, end] > data.v_maxdist[k] + 1e-9:
@@ -152,7 +158,8 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
             load, dist, last = new_load, new_dist, x
             stops.append(x)
             used.add(x)
-        out.append(stops)
+        # A pick whose drop was not kept leaves with it (the search re-checks the route).
+        out.append([x for x in stops if data.dlv[x] < 0 or int(data.dlv[x]) in used])
     return out
 
 
