@@ -55,12 +55,17 @@ def check_plan(req: dict, resp: dict) -> None:
     graph = metric == "graph"
     clock = ("service_time" in req.get("cost_model", {}) or any("service_time" in c for c in req["cargo"])
              or "duration" in (req.get("matrix") or {}) or any(c.get("window") for c in req["cargo"])
-             or any(a.get("shift") or a.get("available_at") is not None for a in agvs.values()))
+             or any(a.get("shift") or a.get("available_at") is not None for a in agvs.values())
+             or any(c.get("deliver_to") is not None for c in req["cargo"]))
 
-    # Every cargo exactly once: on a route or unassigned.
-    served = [s for r in resp["routes"] for s in r["stops"] + r.get("on_board", [])]
+    # Every cargo exactly once: on a route or unassigned; a transport order's id twice on
+    # one route (its pick, then its drop).
+    served = [s for r in resp["routes"] for s in dict.fromkeys(r["stops"] + r.get("on_board", []))]
     left = [u["id"] for u in resp.get("unassigned", [])]
     assert sorted(map(str, served + left)) == sorted(map(str, cargo)), "every cargo exactly once"
+    for r in resp["routes"]:
+        for cid, times in Counter(r["stops"]).items():
+            assert times == (2 if cargo[cid].get("deliver_to") is not None else 1), f"{cid!r}: pick (and drop) once"
     if not fleet:
         assert len(resp["routes"]) == 1 and resp["routes"][0]["agv"] == 0 and not left
     assert len({r["agv"] for r in resp["routes"]}) == len(resp["routes"]), "one route per AGV"
@@ -74,11 +79,15 @@ def check_plan(req: dict, resp: dict) -> None:
             return start if start is not None else req.get("depot")
         return agv["end"]
 
-    def where(route: dict, name, which: str):
-        """The location (node id, point or matrix row) of a leg end."""
-        if name in ("depot", "start", "end") and name not in cargo:
-            return terminal(route, which)
-        return cargo[name].get("node", cargo[name])
+    def places(route: dict) -> list:
+        """The location (node id, point or matrix row) of each leg end along the route: a
+        transport order's first stop is its pick, the second its drop."""
+        out, seen = [terminal(route, "start")], set()
+        for name in route["stops"]:
+            c = cargo[name]
+            out.append(c["deliver_to"] if name in seen else c.get("node", c))
+            seen.add(name)
+        return [*out, terminal(route, "end")]
 
     if graph:
         edges = _edge_figures(req)
@@ -113,8 +122,9 @@ def check_plan(req: dict, resp: dict) -> None:
         start, end = terminal(route, "start"), terminal(route, "end")
         assert seq[0] == ("depot" if start == req.get("depot") else "start")
         assert seq[-1] == ("depot" if end == req.get("depot") else "end")
-        for leg in route["legs"]:
-            a, b = where(route, leg["from"], "start"), where(route, leg["to"], "end")
+        ends = places(route)
+        for k, leg in enumerate(route["legs"]):
+            a, b = ends[k], ends[k + 1]
             if graph:
                 path, legs_edges = leg["path"], leg["edges"]
                 assert path[0] == a and path[-1] == b
@@ -158,15 +168,17 @@ def check_plan(req: dict, resp: dict) -> None:
         for key in ("distance", "congestion", "induced_congestion", "cost"):
             assert route[key] == approx(sum(leg[key] for leg in route["legs"]))
         _check_clock(req, route, cargo, cm, edges if graph else None, clock)
-        load = [cargo[s] for s in stops + carried]
-        assert route["load"]["items"] == len(stops) + len(carried)
+        load = [cargo[s] for s in dict.fromkeys(stops + carried)]
+        assert route["load"]["items"] == len(load)
         assert route["load"]["weight"] == approx(sum(c.get("weight", 0.0) for c in load))
         assert route["load"]["size"] == approx(sum(c.get("size", 0.0) for c in load))
         if fleet:
             cap = agvs[route["agv"]].get("capacity", {})
+            on_board = [v["load"] for v in route.get("visits") or []] if len(set(stops)) < len(stops) else \
+                [route["load"]]  # with transport orders: what is on board after each visit
             for dim in ("weight", "size", "items"):
                 if cap.get(dim) is not None:
-                    assert route["load"][dim] <= cap[dim] + 1e-9, f"{route['agv']} over its {dim} capacity"
+                    assert max(x[dim] for x in on_board) <= cap[dim] + 1e-9, f"{route['agv']} over its {dim} capacity"
             limit = agvs[route["agv"]].get("max_distance")
             if limit is not None:
                 assert route["distance"] <= limit + 1e-9
@@ -215,20 +227,26 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
     now, delay = max(shift.get("start", 0.0), agv.get("available_at") or 0.0), 0.0
     weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
     assert route["start_time"] == now and [v["cargo"] for v in route["visits"]] == route["stops"]
-    for k, (leg, visit) in enumerate(zip(route["legs"], route["visits"])):
+    items, picked = len(carried), set()
+    for leg, visit in zip(route["legs"], route["visits"]):
         c = cargo[visit["cargo"]]
+        drop = visit["cargo"] in picked
+        picked.add(visit["cargo"])
         now += pace * travel(leg)
         delay += leg["induced_congestion"]
-        weight, size = weight + c.get("weight", 0.0), size + c.get("size", 0.0)
-        service = c.get("service_time", req.get("cost_model", {}).get("service_time", 0.0))
-        window = c.get("window") or {}
+        sign = -1 if drop else 1
+        weight, size, items = weight + sign * c.get("weight", 0.0), size + sign * c.get("size", 0.0), items + sign
+        default = req.get("cost_model", {}).get("service_time", 0.0)
+        service = c.get("deliver_service_time" if drop else "service_time", default)
+        window = c.get("deliver_window" if drop else "window") or {}
         start = max(now, window.get("ready", 0.0))  # an early AGV waits for the window
         if window.get("due") is not None:
             assert start <= window["due"] + 1e-9, f"{visit['cargo']!r} starts after its window's due"
-        assert visit["kind"] == "pick" and visit["arrival"] == approx(now) and visit["wait"] == approx(start - now)
+        assert visit["kind"] == ("drop" if drop else "pick")
+        assert visit["arrival"] == approx(now) and visit["wait"] == approx(start - now)
         assert visit["start"] == approx(start) and visit["departure"] == approx(start + service)
         assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
-        assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": len(carried) + k + 1}
+        assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": items}
         now = start + service
     assert route["end_time"] == approx(now + pace * travel(route["legs"][-1]))
     if shift.get("end") is not None:

@@ -1,0 +1,128 @@
+"""Transport orders through the API (issue 22): a cargo with ``deliver_to`` is picked where
+it is and dropped there later on the same route; its id comes twice in the stops, the
+visits say pick or drop and what is on board, and every figure recomputes from the request
+(tests/recompute.py). Bad orders are a 422 naming the field."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from tests.conftest import tiny_request
+from tests.recompute import check_plan
+
+
+def _line(**agv) -> dict:
+    """Orders along a line from a depot at 0: a (1 -> 3) and b (2 -> 4), 5 kg each, and a
+    single pick c at 0.5."""
+    return {
+        "depot": {"x": 0, "y": 0},
+        "cargo": [
+            {"id": "a", "x": 1, "y": 0, "weight": 5, "deliver_to": {"x": 3, "y": 0}},
+            {"id": "b", "x": 2, "y": 0, "weight": 5, "deliver_to": {"x": 4, "y": 0}},
+            {"id": "c", "x": 0.5, "y": 0, "weight": 1},
+        ],
+        "agvs": [{"id": "v", **agv}],
+        "cost_model": {"alpha": 0.0, "beta": 0.0},
+        "solver": {"seed": 3, "iterations": 4},
+    }
+
+
+def test_an_order_is_picked_then_dropped_and_the_visits_say_so(client):
+    body = _line()
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    route = plan["routes"][0]
+    # Out along the line with both orders on board, then the drops (either order ties).
+    assert route["stops"][:3] == ["c", "a", "b"] and sorted(route["stops"][3:]) == ["a", "b"]
+    assert [v["kind"] for v in route["visits"]] == ["pick", "pick", "pick", "drop", "drop"]
+    assert [v["load"]["weight"] for v in route["visits"]] == [1, 6, 11, 6, 1]
+    assert route["load"] == {"weight": 11, "size": 0, "items": 3}
+
+
+def test_capacity_holds_for_what_is_on_board_at_every_moment(client):
+    """With room for one order at a time, b is picked only after a is dropped."""
+    body = _line(capacity={"weight": 6})
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    stops = plan["routes"][0]["stops"]
+    assert stops.index("b") > [i for i, s in enumerate(stops) if s == "a"][1]
+    assert max(v["load"]["weight"] for v in plan["routes"][0]["visits"]) <= 6
+
+
+def test_drop_windows_and_service_times_set_the_clock(client):
+    body = _line()
+    body["cargo"][0].update(deliver_window={"ready": 50, "due": 80}, deliver_service_time=7, service_time=2)
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    drop_a = [v for v in plan["routes"][0]["visits"] if v["cargo"] == "a"][1]
+    assert drop_a["kind"] == "drop" and drop_a["start"] >= 50 and drop_a["departure"] == drop_a["start"] + 7
+
+
+def test_orders_without_agvs_plan_as_a_fleet_of_one(client):
+    body = _line()
+    del body["agvs"]
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    assert plan["routes"][0]["agv"] == 0 and plan["routes"][0]["stops"].count("a") == 2
+
+
+def test_orders_on_a_warehouse_graph(client):
+    body = tiny_request()
+    body["agvs"] = [{"id": "x", "capacity": {"weight": 12}}, {"id": "y", "capacity": {"weight": 12}}]
+    body["cargo"][0]["deliver_to"] = "h"
+    body["cargo"][2]["deliver_to"] = "f"
+    body["cargo"][2]["deliver_window"] = {"due": 60}
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    check_plan(body, r.json())
+
+
+def test_an_order_no_agv_can_deliver_in_time_is_unassigned(client):
+    body = _line()
+    body["cargo"][1]["deliver_window"] = {"due": 1}
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    assert [(u["id"], u["reason"]) for u in plan["unassigned"]] == [("b", "time_window")]
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda b: b["cargo"][2].update(deliver_window={"due": 5}), "cargo[2]"),
+    (lambda b: b["cargo"][0].update(deliver_to="nowhere"), "cargo[0].deliver_to"),
+    (lambda b: b["agvs"][0].update(on_board=["a"]), "agvs[0].on_board[0]"),
+    (lambda b: b["agvs"][0].update(committed=["b"]), "agvs[0].committed[0]"),
+])
+def test_bad_orders_are_a_422_naming_the_field(client, change, field):
+    body = copy.deepcopy(_line())
+    change(body)
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["error"]["field"] == field
+
+
+@pytest.mark.parametrize("deliver_to, field", [
+    ("nowhere", "cargo[0].deliver_to"),
+    ({"x": 1, "y": 2}, "cargo[0].deliver_to"),
+])
+def test_a_graph_order_needs_a_known_node(client, deliver_to, field):
+    body = tiny_request()
+    body["cargo"][0]["deliver_to"] = deliver_to
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422 and r.json()["error"]["field"] == field
+
+
+def test_an_unreachable_drop_is_a_422(client):
+    """An order to a node no edge reaches cannot be driven."""
+    body = tiny_request()
+    body["warehouse"]["nodes"].append({"id": "z", "x": 9, "y": 9, "z": 0})
+    body["cargo"][0]["deliver_to"] = "z"
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422 and r.json()["error"]["field"] == "cargo[0].deliver_to"
+
+
+def test_orders_need_positions_not_a_matrix(client):
+    body = {"metric": "matrix", "matrix": {"distance": [[0, 1], [1, 0]]},
+            "cargo": [{"id": "a", "deliver_to": {"x": 1, "y": 1}}]}
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422 and r.json()["error"]["field"] == "cargo[0].deliver_to"
