@@ -294,10 +294,11 @@ class Planner:
 
         def unserved_as_unassigned(places: list[int]) -> list[Unassigned]:
             ids = problem.stop_ids
+            stops = dict.fromkeys(problem.cargo_at(p) for p in places)  # an order's pick and drop: one cargo
             left = unassigned + [
                 Unassigned(id=ids[p], reason="fleet_capacity",
                            message=f"cargo {ids[p]!r}: the fleet is full ({why_full}) without it")
-                for p in places
+                for p in stops
             ]
             order = {c.id: k for k, c in enumerate(request.cargo)}
             return sorted(left, key=lambda u: order[u.id])

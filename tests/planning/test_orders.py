@@ -126,3 +126,12 @@ def test_orders_need_positions_not_a_matrix(client):
             "cargo": [{"id": "a", "deliver_to": {"x": 1, "y": 1}}]}
     r = client.post("/v1/plans", json=body)
     assert r.status_code == 422 and r.json()["error"]["field"] == "cargo[0].deliver_to"
+
+
+def test_an_order_the_full_fleet_leaves_behind_is_unassigned_once(client):
+    """Room for one order at a time and 9 to drive: a (6 alone) or b (8 alone), not both (10)."""
+    body = _line(capacity={"weight": 5}, max_distance=9)
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)  # every cargo once: on a route or unassigned
+    left = [u for u in plan["unassigned"] if u["id"] in ("a", "b")]
+    assert len(left) == 1 and left[0]["reason"] == "fleet_capacity"
