@@ -62,11 +62,12 @@ REPORT_SEEDS = (101, 102, 103, 104, 105)
 TUNING_SEEDS = (1, 2, 3)
 
 
-def family_request(name: str, seed: int, solver: dict | None = None) -> dict:
-    """A fleet PlanRequest body of family ``name`` at ``seed``."""
-    f = FAMILIES[name]
-    rng = np.random.default_rng([seed, sum(map(ord, name))])
-    nid = lambda l, a, b: f"L{l}A{a}B{b}"  # noqa: E731
+def nid(level: int, aisle: int, bay: int) -> str:
+    return f"L{level}A{aisle}B{bay}"
+
+
+def layout(f: Family, rng: np.random.Generator) -> tuple[list[dict], list[dict]]:
+    """The warehouse of family ``f``: nodes and edges, the depot ``dock`` in front of level 0."""
     nodes = [{"id": "dock", "x": 2.5 * (f.aisles - 1) / 2, "y": -3.0, "z": 0.0}]
     nodes += [{"id": nid(l, a, b), "x": 2.5 * a, "y": float(b), "z": 5.0 * l}
               for l in range(f.levels) for a in range(f.aisles) for b in range(f.bays)]
@@ -96,7 +97,14 @@ def family_request(name: str, seed: int, solver: dict | None = None) -> dict:
                           "traffic": round(float(rng.uniform(0.5, 1.5)), 3)})
     mid = (f.aisles - 1) // 2
     edges.append({"source": "dock", "target": nid(0, mid, 0), "capacity": 20.0, "traffic": 2.0})
+    return nodes, edges
 
+
+def family_request(name: str, seed: int, solver: dict | None = None) -> dict:
+    """A fleet PlanRequest body of family ``name`` at ``seed``."""
+    f = FAMILIES[name]
+    rng = np.random.default_rng([seed, sum(map(ord, name))])
+    nodes, edges = layout(f, rng)
     bays = [(l, a, b) for l in range(f.levels) for a in range(f.aisles) for b in range(1, f.bays)]
     if f.density == "dense":
         # Picks crowd a third of the aisles; a bay may hold several.
@@ -114,6 +122,69 @@ def family_request(name: str, seed: int, solver: dict | None = None) -> dict:
     agvs = [{"id": f"agv-{k}", "capacity": {
         "weight": round(f.slack * max(weight.sum() / f.agvs, weight.max()), 2),
         "size": round(f.slack * max(size.sum() / f.agvs, size.max()), 3)}} for k in range(f.agvs)]
+    body = {"warehouse": {"nodes": nodes, "edges": edges}, "depot": "dock", "cargo": cargo, "agvs": agvs}
+    if solver:
+        body["solver"] = solver
+    return body
+
+
+# ------------------------------------------------------------------ transport orders
+
+
+@dataclass(frozen=True)
+class Transport:
+    """Pallets from racks on every level to docks on level 0, due by their truck's departure."""
+
+    warehouse: Family
+    orders: int
+    docks: int = 4
+    pallets: int = 2  # an AGV carries at most this many at once
+    service: float = 10.0  # time to pick or drop a pallet
+    waves: int = 2  # departures per dock, spread over the horizon
+    horizon: float = 1.3  # x the fleet's time lower bound (each order driven alone, shared by the AGVs)
+
+
+TRANSPORT: dict[str, Transport] = {
+    # 16 AGVs, 120 pallets, four docks, lifts of capacity 2.
+    "pallets-k16": Transport(Family(cargo=0, agvs=16, aisles=12, bays=24, cross_every=12, lifts=2), orders=120),
+    # 30 AGVs, 200 pallets over 16 aisles, three lifts; trucks leave in three waves.
+    "pallets-k30": Transport(Family(cargo=0, agvs=30, aisles=16, bays=24, cross_every=12, lifts=3), orders=200,
+                             docks=6, waves=3),
+}
+
+
+def transport_request(name: str, seed: int, solver: dict | None = None) -> dict:
+    """A PlanRequest body of transport orders of family ``name`` at ``seed``: every cargo is a
+    pallet with ``deliver_to`` a dock, its drop due by its truck's departure."""
+    t = TRANSPORT[name]
+    f = t.warehouse
+    rng = np.random.default_rng([seed, sum(map(ord, name))])
+    nodes, edges = layout(f, rng)
+    docks = np.linspace(0, f.aisles - 1, t.docks).round().astype(int).tolist()
+    for k, a in enumerate(docks):
+        nodes.append({"id": f"door{k}", "x": 2.5 * a, "y": -2.0, "z": 0.0})
+        edges.append({"source": f"door{k}", "target": nid(0, a, 0), "capacity": 6.0, "traffic": 1.0})
+    bays = [(l, a, b) for l in range(f.levels) for a in range(f.aisles) for b in range(1, f.bays)]
+    spots = [bays[k] for k in rng.choice(len(bays), size=t.orders, replace=False)]
+    door = rng.integers(t.docks, size=t.orders)
+    # The time an order takes alone, from the AGVs' base (a lower bound: no lift waits, no traffic).
+    base = np.array([2.5 * (f.aisles - 1) / 2, -3.0, 0.0])
+    pick = np.array([(2.5 * a, b, 5.0 * l) for l, a, b in spots])
+    drop = np.array([(2.5 * docks[d], -2.0, 0.0) for d in door])
+    alone = (np.abs(pick - base).sum(1) + np.abs(drop - pick).sum(1) + np.abs(base - drop).sum(1)
+             + 2 * t.service)
+    horizon = t.horizon * alone.sum() / f.agvs
+    departures = np.sort(rng.uniform(0.4, 1.0, (t.docks, t.waves)) * horizon, axis=1)
+    due = departures[door, rng.integers(t.waves, size=t.orders)]
+    due = np.maximum(due, 2.0 * alone)  # every order can be served alone in time
+    weight = np.round(rng.uniform(150, 900, t.orders), 1)
+    cargo = [{"id": f"p{k}", "node": nid(*spot), "weight": float(weight[k]), "size": 1.0,
+              "special": float(rng.choice([1.0, 1.0, 1.5])), "service_time": t.service,
+              "deliver_to": f"door{int(door[k])}", "deliver_service_time": t.service,
+              "deliver_window": {"due": round(float(due[k]), 1)}}
+             for k, spot in enumerate(spots)]
+    agvs = [{"id": f"agv-{k}", "capacity": {"weight": 1000.0 * t.pallets / 2 + 500.0, "items": t.pallets}}
+            for k in range(f.agvs)]
     body = {"warehouse": {"nodes": nodes, "edges": edges}, "depot": "dock", "cargo": cargo, "agvs": agvs}
     if solver:
         body["solver"] = solver

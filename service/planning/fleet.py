@@ -180,13 +180,15 @@ class CongestionPrices:
     ``update`` adds a plan's re-routed flows to the running mean; ``data`` is the search's
     problem under the mean's prices: each leg on its cheapest path when a traversal of
     chain e costs its routing weight plus 2 w_e F_e, its cost the leg's handling along
-    that path plus the path's congestion and prices."""
+    that path plus the path's congestion and prices. With ``static_paths`` (a timed plan,
+    whose windows hold on its legs' static paths) each leg keeps its static path and only
+    its prices change, and the search keeps the clock of ``base``."""
 
-    def __init__(self, problem: Problem, request: PlanRequest):
+    def __init__(self, problem: Problem, request: PlanRequest, static_paths: bool = False):
         g, c = problem.graph, problem.contracted
         w = interaction_weights(problem, request)
         assert w is not None and c is not None and problem.paths is not None
-        self.problem, self.request = problem, request
+        self.problem, self.request, self.static_paths = problem, request, static_paths
         self.w_chain = c.per_chain(g, w)
         self.size, self.weight, self.special = problem.attributes.T
         self.mean: np.ndarray | None = None
@@ -202,16 +204,20 @@ class CongestionPrices:
         """``base`` (customers, vehicles, limits) over the priced leg costs and distances."""
         c, paths, m = self.problem.contracted, self.problem.paths, self.request.cost_model
         price = 2.0 * self.w_chain[c.chain] * (self.mean[c.chain] if self.mean is not None else 0.0)
+        routing = c.weight if self.static_paths else c.weight + price
         distance, congestion, _ = dijkstra_places(
-            c.indptr, c.indices, np.ascontiguousarray(c.weight + price), c.length,
+            c.indptr, c.indices, np.ascontiguousarray(routing), c.length,
             np.ascontiguousarray(c.congestion + price), paths.nodes, paths.nodes)
         cost = cm.leg_cost(cm.handling(distance, self.size, self.weight, self.special, m.alpha, m.beta, m.gamma),
                            congestion)
         k = base.cost.shape[0]
         start, end = base.loc[k::2], base.loc[k + 1::2]
         moving = (base.cost[start, end] > 0) & (start != end)  # their empty route was kept as a real leg
-        return make_data(cost, distance, base.demand, base.priority, start, end, base.v_cap, base.v_maxdist,
-                         moving, drop_of=base.dlv)
+        priced = make_data(cost, distance, base.demand, base.priority, start, end, base.v_cap, base.v_maxdist,
+                           moving, drop_of=base.dlv)
+        # The clock (travel times, windows, shifts, paces) is the base's: the paths did not change.
+        return priced._replace(time=base.time, ready=base.ready, due=base.due, svc=base.svc, timed=base.timed,
+                               v_pace=base.v_pace, v_class=base.v_class)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:

@@ -315,10 +315,11 @@ class Planner:
         # then leg costs with the congestion priced in by the flows of the plans so far
         # (fleet.CongestionPrices), re-priced at each phase; every phase's plan is re-routed
         # and costed exactly, and the cheapest is the answer.
-        # A timed plan keeps its legs on their static paths: the phases re-route legs, and
-        # the windows were checked on the static paths' times (issue 22 has the rest).
-        congests = fleet.interaction_weights(problem, request) is not None and not request.timed
-        prices = fleet.CongestionPrices(problem, request) if congests else None
+        # A timed plan keeps its legs on their static paths, whose times the windows were
+        # checked on: its phases price the flows along those paths, and nothing re-routes.
+        static_paths = request.timed
+        congests = fleet.interaction_weights(problem, request) is not None
+        prices = fleet.CongestionPrices(problem, request, static_paths) if congests else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
@@ -340,7 +341,8 @@ class Planner:
             done += result.iterations
             plans = result.routes
             if prices is not None:
-                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline)
+                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline,
+                                                    rounds=0 if static_paths else 3)
                 key = (float(data.priority[result.unserved].sum()), cost)
                 if best is None or key < best[0]:
                     best = (key, routes, result.unserved)
