@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> None:
                    "pyvrp-equal": _score(problem, req, equal, equal_t),
                    "service": {"cost": resp.totals.cost, "induced": resp.totals.induced_congestion,
                                "late": resp.totals.lateness, "seconds": resp.solver.elapsed_ms / 1000,
+                               "lift_util": _lift_util(problem, req, resp.routes),
                                "stopped_by": resp.solver.stopped_by}}
             rows.append(row)
             print(json.dumps(row), flush=True)

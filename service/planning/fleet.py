@@ -246,11 +246,41 @@ def legs_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute]
     return static + float(w @ (total * total - (own * own).sum(axis=0)))
 
 
+class LegClock:
+    """Whether a route keeps its windows and shift with its legs on given paths: a re-routed
+    leg takes longer than the static path the search timed it on. A super-arc takes its
+    edges' free-flow times plus the congestion of the request's own traffic, as the
+    report's clock has it."""
+
+    def __init__(self, problem: Problem, request: PlanRequest):
+        g, c = problem.graph, problem.contracted
+        free = np.add.reduceat(g.arc_time[c.arcs], c.arc_ptr[:-1]) if len(c.arcs) else np.zeros(0)
+        self.super_time = free + c.congestion
+        self.ready, self.due = timing.windows(problem, request)
+        self.service = timing.service_times(problem, request)
+        self.shift, self.pace = timing.shifts(request), timing.paces(request)
+
+    def leg(self, super_arcs: np.ndarray) -> float:
+        return float(self.super_time[super_arcs].sum())
+
+    def on_time(self, k: int, places: list[int], leg_times: list[float]) -> bool:
+        """Is AGV k's route through ``places``, legs taking ``leg_times``, inside every window
+        and its shift?"""
+        t, pace = self.shift[k, 0], self.pace[k]
+        for p, dt in zip(places[1:-1], leg_times):
+            t = max(self.ready[p], t + pace * dt)
+            if t > self.due[p] + _EPS:
+                return False
+            t += self.service[p]
+        return t + pace * leg_times[-1] <= self.shift[k, 1] + _EPS
+
+
 def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float],
-             deadline: float = np.inf, rounds: int = 3) -> tuple[float, list[PlannedRoute], np.ndarray]:
+             deadline: float = np.inf, rounds: int = 3,
+             clock: LegClock | None = None) -> tuple[float, list[PlannedRoute], np.ndarray]:
     """A plan with its legs re-routed (:func:`reroute_legs`): its cost, its routes with their
     arcs, and its traversals per chain."""
-    legs = reroute_legs(problem, request, routes, max_distance, deadline, rounds)
+    legs = reroute_legs(problem, request, routes, max_distance, deadline, rounds, clock)
     assert legs is not None
     return legs_cost(problem, request, routes, legs), _with_arcs(routes, legs, problem.contracted), \
         chain_flow(problem, legs)
@@ -270,6 +300,7 @@ def reroute_legs(
     max_distance: list[float],
     deadline: float = np.inf,
     rounds: int = 3,
+    clock: LegClock | None = None,
 ) -> list[list[np.ndarray]] | None:
     """Give each leg its cheapest path through the graph given the other routes' flow.
 
@@ -281,7 +312,8 @@ def reroute_legs(
     times and until ``deadline`` (``time.perf_counter()``).
 
     Legs start on ``problem``'s paths; the answer is each route's legs as super-arcs of the
-    contracted graph, None where routes cannot congest each other.
+    contracted graph, None where routes cannot congest each other. With a ``clock`` (a
+    timed plan) a leg only takes a path that keeps its route inside its windows and shift.
     """
     w = interaction_weights(problem, request)
     g, c, paths = problem.graph, problem.contracted, problem.paths
@@ -294,6 +326,7 @@ def reroute_legs(
                      np.zeros(c.n_chains, np.int64) for ls in legs])
     total = flow.sum(axis=0)
     length = [float(sum(c.length[leg].sum() for leg in ls)) for ls in legs]
+    times = [[clock.leg(leg) for leg in ls] for ls in legs] if clock is not None else None
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
@@ -311,6 +344,11 @@ def reroute_legs(
                 longer = float(c.length[new].sum() - c.length[old].sum())
                 if length[r] + longer > max_distance[r] + _EPS:
                     continue
+                if times is not None:
+                    trial = [*times[r][:k], clock.leg(new), *times[r][k + 1:]]
+                    if not clock.on_time(r, route.places, trial):
+                        continue  # the detour would make a stop late
+                    times[r] = trial
                 np.subtract.at(flow[r], c.chain[old], 1)
                 np.add.at(flow[r], c.chain[new], 1)
                 np.subtract.at(total, c.chain[old], 1)

@@ -315,11 +315,13 @@ class Planner:
         # then leg costs with the congestion priced in by the flows of the plans so far
         # (fleet.CongestionPrices), re-priced at each phase; every phase's plan is re-routed
         # and costed exactly, and the cheapest is the answer.
-        # A timed plan keeps its legs on their static paths, whose times the windows were
-        # checked on: its phases price the flows along those paths, and nothing re-routes.
-        static_paths = request.timed
+        # A timed plan's search times its legs on their static paths, so its phases price the
+        # flows along those paths, and a leg re-routes only where its route stays on time
+        # (fleet.LegClock). Pricing the re-routed paths instead cost 1.7 points on the
+        # transport family's tuning seeds (bench.transport).
         congests = fleet.interaction_weights(problem, request) is not None
-        prices = fleet.CongestionPrices(problem, request, static_paths) if congests else None
+        prices = fleet.CongestionPrices(problem, request, static_paths=request.timed) if congests else None
+        clock = fleet.LegClock(problem, request) if congests and request.timed else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
@@ -341,8 +343,7 @@ class Planner:
             done += result.iterations
             plans = result.routes
             if prices is not None:
-                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline,
-                                                    rounds=0 if static_paths else 3)
+                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 key = (float(data.priority[result.unserved].sum()), cost)
                 if best is None or key < best[0]:
                     best = (key, routes, result.unserved)

@@ -223,3 +223,43 @@ def test_a_faster_agv_reaches_what_a_slower_one_cannot(client):
     body["agvs"][1]["speed"] = 1.0
     plan = client.post("/v1/plans", json=body).json()
     assert [u["reason"] for u in plan["unassigned"]] == ["time_window"]
+
+
+def _two_ways(due: float | None) -> tuple:
+    """Two AGVs from d to cargo at a: the direct edge (length 1) is narrow, the way round
+    through x is 3 long, so the second route's legs re-route around the first's flow."""
+    from service.domain.problem import build_problem
+    from service.domain.schemas import PlanRequest
+    from service.planning.report import PlannedRoute
+
+    body = {
+        "warehouse": {"nodes": [{"id": i, "x": x, "y": y} for i, x, y in
+                                (("d", 0, 0), ("a", 1, 0), ("x", 0.5, 1.0))],
+                      "edges": [{"source": "d", "target": "a", "length": 1.0, "capacity": 0.05},
+                                {"source": "d", "target": "x", "length": 1.5},
+                                {"source": "x", "target": "a", "length": 1.5}]},
+        "depot": "d",
+        "cargo": [{"id": "c1", "node": "a"}, {"id": "c2", "node": "a", **({"window": {"due": due}} if due else {})}],
+        "agvs": [{"id": "v1"}, {"id": "v2"}],
+        "cost_model": {"agv_traffic": 1.0, "delta": 1.0},
+    }
+    req = PlanRequest.model_validate(body)
+    problem = build_problem(req)
+    routes = [PlannedRoute(agv="v1", places=[0, 1, 0]), PlannedRoute(agv="v2", places=[0, 2, 0])]
+    return problem, req, routes
+
+
+def test_a_timed_plan_re_routes_a_leg_only_where_its_route_stays_on_time():
+    from service.planning import fleet
+
+    problem, req, routes = _two_ways(None)
+    static = fleet.route_legs(problem, routes)
+    free = fleet.reroute_legs(problem, req, routes, [np.inf, np.inf])
+    assert any(not np.array_equal(a, b) for ls, ks in zip(free, static) for a, b in zip(ls, ks)), \
+        "without windows a leg leaves the crowded edge"
+    problem, req, routes = _two_ways(1.5)  # c2 reached directly at 1, round at 3
+    clock = fleet.LegClock(problem, req)
+    legs = fleet.reroute_legs(problem, req, routes, [np.inf, np.inf], clock=clock)
+    assert np.array_equal(legs[1][0], static[1][0]), "c2's way there stays direct: round it would be late"
+    for k, (route, ls) in enumerate(zip(routes, legs)):
+        assert clock.on_time(k, route.places, [clock.leg(leg) for leg in ls])
