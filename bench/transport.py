@@ -36,8 +36,9 @@ from service.planning.timing import travel_times
 _SCALE = 1000
 
 
-def blind_pyvrp(req: PlanRequest, problem, seconds: float, seed: int) -> list[PlannedRoute]:
-    """PyVRP's PDPTW plan on the static leg costs and times, as routes of places."""
+def blind_pyvrp(req: PlanRequest, problem, seconds: float, seed: int) -> list[PlannedRoute] | None:
+    """PyVRP's PDPTW plan on the static leg costs and times, as routes of places (None: it
+    found no feasible one in the time)."""
     import pyvrp
     from pyvrp.stop import MaxRuntime
 
@@ -63,7 +64,7 @@ def blind_pyvrp(req: PlanRequest, problem, seconds: float, seed: int) -> list[Pl
                              distance_matrices=[cost], duration_matrices=[duration], shipments=shipments)
     res = pyvrp.solve(data, stop=MaxRuntime(seconds), seed=seed, display=False)
     if not res.is_feasible():
-        raise RuntimeError("PyVRP found no feasible plan")
+        return None
     ends = [(k, int(problem.drop_place[k])) for k, _ in orders]
     routes = [[ends[a.idx][0] if a.is_pickup() else ends[a.idx][1] for a in r.schedule() if a.is_shipment()]
               for r in res.best.routes()]
@@ -71,7 +72,9 @@ def blind_pyvrp(req: PlanRequest, problem, seconds: float, seed: int) -> list[Pl
     return [PlannedRoute(agv=a.id, places=[0, *stops, 0]) for a, stops in zip(req.agvs, routes)]
 
 
-def _score(problem, req: PlanRequest, routes: list[PlannedRoute], seconds: float) -> dict:
+def _score(problem, req: PlanRequest, routes: list[PlannedRoute] | None, seconds: float) -> dict:
+    if routes is None:  # no feasible plan
+        return {"cost": np.nan, "induced": np.nan, "late": np.nan, "seconds": seconds, "lift_util": np.nan}
     planned, t = report(problem, req, routes, [])
     late = max((v.late for r in planned for v in r.visits), default=0.0)
     return {"cost": t.cost, "induced": t.induced_congestion, "late": late, "seconds": seconds,
@@ -136,17 +139,18 @@ def _print(rows: list[dict], args: argparse.Namespace) -> None:
     print(f"\nTransport orders, {len(args.seeds)} seeds per family, service {args.seconds:g} s, PyVRP-blind "
           f"{args.blind_seconds:g} s; costs under the service's model, congestion between routes included\n")
     print("| family | cost / PyVRP-blind | cost / PyVRP at equal time | induced / blind's | lift util "
-          "(service / blind) | service s | latest drop late (service / blind) |")
-    print("|---|---|---|---|---|---|---|")
+          "(service / blind) | service s | latest drop late (service / blind) | PyVRP infeasible (equal / blind) |")
+    print("|---|---|---|---|---|---|---|---|")
     for name in dict.fromkeys(r["set"] for r in rows):
         sub = [r for r in rows if r["set"] == name]
-        ratio = lambda a, b, k="cost": np.mean([r[a][k] / max(r[b][k], 1e-12) for r in sub])  # noqa: E731
+        ratio = lambda a, b, k="cost": np.nanmean([r[a][k] / max(r[b][k], 1e-12) for r in sub])  # noqa: E731
         print(f"| {name} | {ratio('service', 'pyvrp-blind'):.3f} | {ratio('service', 'pyvrp-equal'):.3f} | "
               f"{ratio('service', 'pyvrp-blind', 'induced'):.3f} | "
               f"{np.mean([r['service'].get('lift_util', np.nan) for r in sub]):.2f} / "
               f"{np.mean([r['pyvrp-blind']['lift_util'] for r in sub]):.2f} | "
               f"{np.mean([r['service']['seconds'] for r in sub]):.1f} | "
-              f"{max(r['service']['late'] for r in sub):.3g} / {max(r['pyvrp-blind']['late'] for r in sub):.3g} |")
+              f"{max(r['service']['late'] for r in sub):.3g} / {np.nanmax([r['pyvrp-blind']['late'] for r in sub]):.3g} "
+              f"| {sum(np.isnan(r['pyvrp-equal']['cost']) for r in sub)} / {sum(np.isnan(r['pyvrp-blind']['cost']) for r in sub)} |")
 
 
 if __name__ == "__main__":

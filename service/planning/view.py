@@ -2,7 +2,8 @@
 
 Edges are shaded by utilisation ((traffic + agv_traffic x traversals) / capacity, as the
 response's figures give it), each route is one ``<path class="route">`` in its own
-colour with arrows along it, stops are numbered in visiting order, lifts (edges between
+colour with arrows along it, stops are numbered in visiting order (a transport order's
+drop as a square where it is dropped), lifts (edges between
 levels) are marked, and a legend gives cost, congestion and each AGV. A plan without a
 graph is drawn in the plane from the stops' coordinates. The output depends only on its
 inputs (no clock, no randomness): the same plan gives the same SVG.
@@ -105,7 +106,8 @@ def _timeline(request: PlanRequest, response: PlanResponse, top: float, width: f
            f'<text x="{_fmt(x0)}" y="{_fmt(top + 12)}" font-size="10" fill="#555">0</text>',
            f'<text x="{_fmt(x1)}" y="{_fmt(top + 12)}" font-size="10" text-anchor="end" fill="#555">'
            f'{makespan:.1f}</text>']
-    windows = {cg.id: cg.window for cg in request.cargo if cg.window is not None}
+    windows = {(cg.id, False): cg.window for cg in request.cargo if cg.window is not None}
+    windows |= {(cg.id, True): cg.deliver_window for cg in request.cargo if cg.deliver_window is not None}
     y = top + 18
     for route in response.routes:
         c = colours[str(route.agv)]
@@ -118,7 +120,7 @@ def _timeline(request: PlanRequest, response: PlanResponse, top: float, width: f
             clock = visit.departure
         spans.append(("drive", clock, route.end_time if route.end_time is not None else clock))
         for visit in route.visits or []:
-            window = windows.get(visit.cargo)
+            window = windows.get((visit.cargo, visit.kind == "drop"))
             if window is not None:
                 out.append(_bracket(at(window.ready), at(min(window.due if window.due is not None else makespan,
                                                               makespan)), y + _ROW - 3, visit.cargo))
@@ -134,6 +136,24 @@ def _timeline(request: PlanRequest, response: PlanResponse, top: float, width: f
         y += _ROW
     out.append("</g>")
     return out, 18 + _ROW * len(response.routes)
+
+
+def _visits(route) -> list[tuple[object, bool]]:
+    """(cargo id, is a drop) per stop: a transport order's second stop is its drop."""
+    seen: set = set()
+    out = []
+    for stop in route.stops:
+        out.append((stop, stop in seen))
+        seen.add(stop)
+    return out
+
+
+def _stop_mark(x: float, y: float, colour: str, order: int, drop: bool) -> str:
+    """A stop's numbered mark: a circle for a pick, a square for a transport order's drop."""
+    shape = (f'<rect class="stop drop" x="{_fmt(x - 6)}" y="{_fmt(y - 6)}" width="12" height="12"' if drop else
+             f'<circle class="stop" cx="{_fmt(x)}" cy="{_fmt(y)}" r="6.5"')
+    return (f'{shape} fill="white" stroke="{colour}" stroke-width="1.8"/><text x="{_fmt(x)}" y="{_fmt(y + 3.2)}" '
+            f'font-size="8" text-anchor="middle" fill="{colour}">{order}</text>')
 
 
 def _bracket(a: float, b: float, y: float, cargo) -> str:
@@ -174,6 +194,7 @@ def _render_graph(request: PlanRequest, response: PlanResponse) -> str:
     capacity = request.cost_model.default_capacity
     colours = _colours(response)
     cargo_node = {c.id: c.node for c in request.cargo}
+    deliver_to = {c.id: c.deliver_to for c in request.cargo}
     width = PANEL * len(levels)
     timeline, timeline_h = _timeline(request, response, LEGEND_H + frame.height, width, colours)
     height = LEGEND_H + frame.height + timeline_h + 20 + 16 * len(response.routes)
@@ -225,12 +246,10 @@ def _render_graph(request: PlanRequest, response: PlanResponse) -> str:
         body.append(f'<path class="route" data-agv="{escape(str(route.agv))}" d="{d}" fill="none" stroke="{c}" '
                     f'stroke-width="2.4" stroke-opacity="0.85" stroke-linejoin="round"/>')
         marks.extend(_arrows(runs, c, offset))
-        for order, stop in enumerate(route.stops, start=1):
-            n = nodes[cargo_node[stop]]
+        for order, (stop, drop) in enumerate(_visits(route), start=1):
+            n = nodes[deliver_to[stop] if drop else cargo_node[stop]]
             x, y = frame.at(level[n.z], n.x, n.y)
-            marks.append(f'<circle class="stop" cx="{_fmt(x)}" cy="{_fmt(y)}" r="6.5" fill="white" stroke="{c}" '
-                         f'stroke-width="1.8"/><text x="{_fmt(x)}" y="{_fmt(y + 3.2)}" font-size="8" '
-                         f'text-anchor="middle" fill="{c}">{order}</text>')
+            marks.append(_stop_mark(x, y, c, order, drop))
     marks.extend(_terminals(request, nodes, frame, level))
     body.extend(marks)
     body.extend(_legend(response, width, height, colours))
@@ -297,25 +316,20 @@ def _render_plane(request: PlanRequest, response: PlanResponse) -> str:
     if not placed:
         body.append(f'<text x="{PAD}" y="{_fmt(LEGEND_H + 14)}" font-size="11" fill="#555">positions not given: '
                     f'stops on a circle</text>')
+    drops = {c.id: (c.deliver_to.x, c.deliver_to.y) for c in request.cargo if hasattr(c.deliver_to, "x")}
     for route in response.routes:
         c = colours[str(route.agv)]
-        seq = []
-        for leg in route.legs:
-            for name in (leg.from_,) if not seq else ():
-                seq.append(points.get((route.agv, "start")) if name == "start" else points[name if name in points
-                                                                                          else "depot"])
-            seq.append(points.get((route.agv, "end")) if leg.to == "end" else points[leg.to if leg.to in points
-                                                                                   else "depot"])
+        first, last = route.legs[0].from_, route.legs[-1].to
+        stops = [drops[stop] if drop else points[stop] for stop, drop in _visits(route)]
+        seq = [points.get((route.agv, "start")) if first == "start" else points["depot"], *stops,
+               points.get((route.agv, "end")) if last == "end" else points["depot"]]
         pixels = [frame.at(0, *p) for p in seq]
         d = "M" + " L".join(f"{_fmt(x)},{_fmt(y)}" for x, y in pixels)
         body.append(f'<path class="route" data-agv="{escape(str(route.agv))}" d="{d}" fill="none" stroke="{c}" '
                     f'stroke-width="2" stroke-linejoin="round"/>')
         body.extend(_arrows([[a, b] for a, b in zip(pixels[:-1], pixels[1:])], c, 0.0))
-        for order, stop in enumerate(route.stops, start=1):
-            x, y = frame.at(0, *points[stop])
-            body.append(f'<circle class="stop" cx="{_fmt(x)}" cy="{_fmt(y)}" r="6.5" fill="white" stroke="{c}" '
-                        f'stroke-width="1.8"/><text x="{_fmt(x)}" y="{_fmt(y + 3.2)}" font-size="8" '
-                        f'text-anchor="middle" fill="{c}">{order}</text>')
+        for order, ((x, y), (_, drop)) in enumerate(zip(pixels[1:-1], _visits(route)), start=1):
+            body.append(_stop_mark(x, y, c, order, drop))
     x, y = frame.at(0, *points["depot"])
     body.append(f'<rect class="depot" x="{_fmt(x - 7)}" y="{_fmt(y - 7)}" width="14" height="14" fill="#222"/>')
     body.extend(_legend(response, width, height, colours))

@@ -135,3 +135,8 @@ def test_an_order_the_full_fleet_leaves_behind_is_unassigned_once(client):
     check_plan(body, plan)  # every cargo once: on a route or unassigned
     left = [u for u in plan["unassigned"] if u["id"] in ("a", "b")]
     assert len(left) == 1 and left[0]["reason"] == "fleet_capacity"
+
+
+def test_the_picture_of_orders_on_coordinates_marks_the_drops(client):
+    r = client.post("/v1/plans", json=_line(), headers={"Accept": "image/svg+xml"})
+    assert r.status_code == 200 and r.text.count('class="stop drop"') == 2

@@ -152,3 +152,17 @@ def test_the_header_s_totals_and_key_are_on_two_lines(fleet_plan):
     tree = _tree(render(req, plan))
     totals, key = tree.find(".//s:text[@class='totals']", NS), tree.find(".//s:text[@class='key']", NS)
     assert float(key.get("y")) - float(totals.get("y")) >= 12
+
+
+def test_a_transport_order_s_drop_is_drawn_where_it_is_dropped(client):
+    """Picks are circles at the cargo's node, drops squares at its deliver_to; the drop's
+    window is bracketed on the timeline."""
+    body = tiny_request()
+    body["agvs"] = [{"id": "x"}]
+    body["cargo"][0].update(deliver_to="h", deliver_window={"due": 500})
+    req = PlanRequest.model_validate(body)
+    resp = Planner(Settings(warmup=False)).plan(req)
+    root = _tree(render(req, resp))
+    assert len(root.findall(".//s:rect[@class='stop drop']", NS)) == 1
+    assert len(root.findall(".//s:circle[@class='stop']", NS)) == len(body["cargo"])
+    assert [w.get("data-cargo") for w in root.findall(".//s:path[@class='window']", NS)] == ["p1"]
