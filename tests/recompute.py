@@ -64,8 +64,11 @@ def check_plan(req: dict, resp: dict) -> None:
     left = [u["id"] for u in resp.get("unassigned", [])]
     assert sorted(map(str, served + left)) == sorted(map(str, cargo)), "every cargo exactly once"
     for r in resp["routes"]:
+        carried = set(r.get("on_board", []))
         for cid, times in Counter(r["stops"]).items():
-            assert times == (2 if cargo[cid].get("deliver_to") is not None else 1), f"{cid!r}: pick (and drop) once"
+            order = cargo[cid].get("deliver_to") is not None
+            assert times == (2 if order and cid not in carried else 1), f"{cid!r}: pick (and drop) once"
+            assert cid not in carried or order, f"{cid!r} on board is visited only if it is a transport order"
     if not fleet:
         assert len(resp["routes"]) == 1 and resp["routes"][0]["agv"] == 0 and not left
     assert len({r["agv"] for r in resp["routes"]}) == len(resp["routes"]), "one route per AGV"
@@ -82,7 +85,7 @@ def check_plan(req: dict, resp: dict) -> None:
     def places(route: dict) -> list:
         """The location (node id, point or matrix row) of each leg end along the route: a
         transport order's first stop is its pick, the second its drop."""
-        out, seen = [terminal(route, "start")], set()
+        out, seen = [terminal(route, "start")], set(route.get("on_board", []))
         for name in route["stops"]:
             c = cargo[name]
             out.append(c["deliver_to"] if name in seen else c.get("node", c))
@@ -174,7 +177,8 @@ def check_plan(req: dict, resp: dict) -> None:
         assert route["load"]["size"] == approx(sum(c.get("size", 0.0) for c in load))
         if fleet:
             cap = agvs[route["agv"]].get("capacity", {})
-            on_board = [v["load"] for v in route.get("visits") or []] if len(set(stops)) < len(stops) else \
+            orders = any(cargo[x].get("deliver_to") is not None for x in stops + carried)
+            on_board = [v["load"] for v in route.get("visits") or []] if orders else \
                 [route["load"]]  # with transport orders: what is on board after each visit
             for dim in ("weight", "size", "items"):
                 if cap.get(dim) is not None:
@@ -227,7 +231,7 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
     now, delay = max(shift.get("start", 0.0), agv.get("available_at") or 0.0), 0.0
     weight, size = sum(c.get("weight", 0.0) for c in carried), sum(c.get("size", 0.0) for c in carried)
     assert route["start_time"] == now and [v["cargo"] for v in route["visits"]] == route["stops"]
-    items, picked = len(carried), set()
+    items, picked = len(carried), set(route.get("on_board", []))
     for leg, visit in zip(route["legs"], route["visits"]):
         c = cargo[visit["cargo"]]
         drop = visit["cargo"] in picked

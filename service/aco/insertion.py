@@ -3,7 +3,8 @@ insertion, insertion and removal on multi-route solutions.
 
 A customer inserted after node a raises the load on board from a to its route's end; a
 transport order (pick p after a, its drop q after b, b at or after a) raises it only
-between them. Without transport orders the load only grows along a route, so a route's
+between them; a drop alone (an order the vehicle started with) lowers it from a on, and
+only its vehicle may serve it (``FleetData.pin``). Without transport orders the load only grows along a route, so a route's
 final load bounds every moment and one check per route suffices; with them each node
 keeps the most on board from it to the end (``Sol.cm``), and an order's insertion walks
 b forwards from a, carrying the largest load and the pushed service starts between the
@@ -99,13 +100,25 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     paired = d.paired[0]
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
+    pinned = d.pin[lx]
     for r in range(d.v_cap.shape[0]):
-        if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)):
+        if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)) or (pinned >= 0 and r != pinned):
             continue
         limited = d.v_maxdist[r] < np.inf
         a = m + 2 * r
         end = a + 1
+        h0 = 0.0
+        h1 = 0.0
+        h2 = 0.0
         while a != end:
+            if pinned >= 0:
+                # A drop alone: everything up to it carries its order, so the most on
+                # board up to a must fit; past the first node that does not, nothing can.
+                h0 = max(h0, s.cl[a, 0])
+                h1 = max(h1, s.cl[a, 1])
+                h2 = max(h2, s.cl[a, 2])
+                if h0 > d.v_cap[r, 0] + EPS or h1 > d.v_cap[r, 1] + EPS or h2 > d.v_cap[r, 2] + EPS:
+                    break
             b = s.succ[a]
             gap -= 1
             if gap < 0:
@@ -120,10 +133,13 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
                 best_delta = delta
                 best = a
             a = b
+    if pinned >= 0 and s.rlen[pinned] == 0:  # its vehicle's empty route, whatever the class
+        n_empty = 1
+        empties[0] = m + 2 * pinned
     for q in range(n_empty):
         a = empties[q]
         r = s.route[a]
-        if not fits(d, s, r, w0, w1, w2):
+        if not fits(d, s, r, w0, w1, w2) or (pinned >= 0 and r != pinned):
             continue
         b = a + 1
         delta = c(d, a, x) + c(d, x, b)

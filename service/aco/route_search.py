@@ -781,11 +781,15 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
         cur = m + 2 * r
         end = cur + 1
         t = d.ready[cur]
-        load0 = 0.0
-        load1 = 0.0
-        load2 = 0.0
+        load0 = d.v_load0[r, 0]
+        load1 = d.v_load0[r, 1]
+        load2 = d.v_load0[r, 2]
         dist = 0.0
-        on_board = 0  # transport orders picked and not yet dropped
+        on_board = 0  # transport orders picked (or started with) and not yet dropped
+        if paired:
+            for q in range(ncust):
+                if d.pin[custs[q]] == r:
+                    on_board += 1
         while left > 0:
             lc = d.loc[cur]
             nxt = -1
@@ -796,7 +800,8 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                     j = cand[lc, q] if phase == 0 else custs[q]
                     wt = 0.0
                     if j >= 0 and s.route[j] < 0 and d.priority[j] > 0 and (
-                            not paired or d.pck[j] < 0 or s.route[d.pck[j]] == r):  # a drop: its pick on board
+                            not paired or d.pck[j] < 0 or s.route[d.pck[j]] == r) and (  # a drop: its pick on board
+                            d.pin[j] < 0 or d.pin[j] == r):  # an order this vehicle started with
                         if (load0 + d.demand[j, 0] <= d.v_cap[r, 0] + EPS
                                 and load1 + d.demand[j, 1] <= d.v_cap[r, 1] + EPS
                                 and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
@@ -823,13 +828,13 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
             if nxt < 0 and on_board > 0:  # drops it cannot make on time: the caller unserves them
                 for q in range(ncust):
                     j = custs[q]
-                    if s.route[j] < 0 and d.pck[j] >= 0 and s.route[d.pck[j]] == r:
+                    if s.route[j] < 0 and (d.pck[j] >= 0 and s.route[d.pck[j]] == r or d.pin[j] == r):
                         nxt = j
                         break
             if nxt < 0:
                 break
             if paired:
-                on_board += 1 if d.dlv[nxt] >= 0 else (-1 if d.pck[nxt] >= 0 else 0)
+                on_board += 1 if d.dlv[nxt] >= 0 else (-1 if d.pck[nxt] >= 0 or d.pin[nxt] >= 0 else 0)
             if timed:
                 t = arrive(d, t, cur, nxt, d.v_pace[r])
             s.succ[cur] = nxt

@@ -59,6 +59,8 @@ class FleetData(NamedTuple):
     dlv: np.ndarray  # (M,) int32 a transport order's pick: the place of its drop; -1 otherwise
     pck: np.ndarray  # (M,) int32 a transport order's drop: the place of its pick; -1 otherwise
     paired: np.ndarray  # (1,) bool: transport orders, so load on board rises and falls along a route
+    pin: np.ndarray  # (M,) int32 the vehicle that must serve a customer (the drop of an order it has on board); -1: any
+    v_load0: np.ndarray  # (K, 3) on board at each vehicle's start (orders it carries, dropped on its route)
 
 
 class Sol(NamedTuple):
@@ -100,6 +102,8 @@ def make_data(
     v_shift: np.ndarray | None = None,
     v_speed: np.ndarray | None = None,
     drop_of: np.ndarray | None = None,
+    pin: np.ndarray | None = None,
+    v_load0: np.ndarray | None = None,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
@@ -114,7 +118,8 @@ def make_data(
     Transport orders: ``drop_of`` (M,) gives a pick's drop place (-1 for every other place).
     The pick and its drop are served by one vehicle, the pick first; the drop's ``demand``
     is the pick's negated, so a route's prefix loads are what it has on board, and
-    capacity holds at every moment.
+    capacity holds at every moment. An order a vehicle already carries is its load at the
+    start (``v_load0`` (K, 3)) and a drop alone, ``pin``-ned (M,) to that vehicle.
 
     Raises
     ------
@@ -153,6 +158,14 @@ def make_data(
     if speed.shape != (k,) or not (speed > 0).all():
         raise ValueError(f"v_speed must be ({k},) and > 0")
     dlv, pck = _pairs(drop_of, demand, priority, m)
+    pin = np.full(m, -1, np.int32) if pin is None else np.asarray(pin, np.int32)
+    load0 = np.zeros((k, 3)) if v_load0 is None else np.asarray(v_load0, np.float64)
+    if pin.shape != (m,) or pin.max(initial=-1) >= k or load0.shape != (k, 3):
+        raise ValueError(f"pin must be ({m},) with vehicles below {k} or -1, v_load0 ({k}, 3)")
+    if ((pin >= 0) & ((dlv >= 0) | (pck >= 0) | (demand > 0).any(axis=1))).any():
+        raise ValueError("only a drop alone (an order on board: demand <= 0) is pinned to a vehicle")
+    if (load0 > v_cap + EPS).any():
+        raise ValueError("a vehicle carries more at its start than its capacity")
     keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift, speed])
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
     big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
@@ -179,7 +192,8 @@ def make_data(
         v_class=v_class.astype(np.int32).reshape(-1),
         time=np.ascontiguousarray(np.where(np.isfinite(time), time, big), np.float64) if timed else np.zeros((1, 1)),
         ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]), v_pace=1.0 / speed,
-        dlv=dlv, pck=pck, paired=np.array([bool((dlv >= 0).any())]),
+        dlv=dlv, pck=pck, paired=np.array([bool((dlv >= 0).any() or (pin >= 0).any())]),
+        pin=pin, v_load0=np.ascontiguousarray(load0),
     )
 
 
@@ -278,9 +292,9 @@ def refresh(d, s, r):  # pragma: no cover
     x = m + 2 * r
     end = x + 1
     s.pos[x] = 0
-    s.cl[x, 0] = 0.0
-    s.cl[x, 1] = 0.0
-    s.cl[x, 2] = 0.0
+    s.cl[x, 0] = d.v_load0[r, 0]
+    s.cl[x, 1] = d.v_load0[r, 1]
+    s.cl[x, 2] = d.v_load0[r, 2]
     s.cd[x] = 0.0
     s.cdr[x] = 0.0
     s.cc[x] = 0.0

@@ -141,7 +141,8 @@ class Agv(_Strict):
                                       "gets there); its route starts then, or at its shift's start if later. "
                                       "Gives the plan a clock")
     on_board: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it already carries: "
-                                   "in its load from the start, not visited again, brought to its end")
+                                   "in its load from the start, not visited again, brought to its end; a transport "
+                                   "order (deliver_to) on board is dropped on its route, its one stop")
     committed: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it has been told to "
                                     "serve next, in that order: the plan keeps them first on its route and only "
                                     "adds stops after them")

@@ -48,7 +48,7 @@ def timeline(route: Route, request: PlanRequest, cargo_of: dict[NodeId, Cargo]) 
     leaves, delay = now, 0.0
     carried = [cargo_of[c] for c in route.on_board or []]  # in the load from the start
     weight, size, items = sum(c.weight for c in carried), sum(c.size for c in carried), len(carried)
-    visits, picked = [], set()
+    visits, picked = [], set(route.on_board or [])  # an order on board: its stop is its drop
     for leg, stop in zip(route.legs, route.stops):
         now += pace * travel_time(leg, request, index)
         delay += leg.induced_congestion

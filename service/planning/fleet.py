@@ -73,9 +73,14 @@ def fleet_data(problem: Problem, request: PlanRequest,
     demand[drop[orders]] = -demand[orders]  # a drop unloads what its pick loaded
 
     start, end = problem.agv_start.copy(), problem.agv_end
+    load0 = np.zeros((len(agvs), 3))
     if moving is not None:
         for k in range(len(agvs)):
-            cap[k] -= fixed_load(problem, moving.on_board[k] + moving.committed[k])
+            # Cargo on board rides to the end (less capacity); a transport order on board
+            # is in the load only until its drop.
+            kept = [p for p in moving.on_board[k] if p not in moving.carrying[k]]
+            cap[k] -= fixed_load(problem, kept + moving.committed[k])
+            load0[k] = fixed_load(problem, moving.carrying[k])
             max_distance[k] -= prefix_distance(problem, int(start[k]), moving.committed[k])
             if moving.committed[k]:
                 start[k] = moving.committed[k][-1]
@@ -114,10 +119,14 @@ def fleet_data(problem: Problem, request: PlanRequest,
     priority[drop[orders]] = priority[orders]
     drop_of = np.full(p, -1, np.int32)
     drop_of[orders] = drop[orders]
-
+    pin = np.full(p, -1, np.int32)
+    for k, carried in enumerate(moving.carrying if moving is not None else []):
+        for q in carried:  # its drop alone, by this AGV
+            drop_of[q], pin[drop[q]] = -1, k
+            priority[drop[q]] = request.cargo[q - 1].priority
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
                      end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None,
-                     **(clock.data() if clock is not None else {}), drop_of=drop_of)
+                     **(clock.data() if clock is not None else {}), drop_of=drop_of, pin=pin, v_load0=load0)
     return data, unassigned
 
 
@@ -214,7 +223,7 @@ class CongestionPrices:
         start, end = base.loc[k::2], base.loc[k + 1::2]
         moving = (base.cost[start, end] > 0) & (start != end)  # their empty route was kept as a real leg
         priced = make_data(cost, distance, base.demand, base.priority, start, end, base.v_cap, base.v_maxdist,
-                           moving, drop_of=base.dlv)
+                           moving, drop_of=base.dlv, pin=base.pin, v_load0=base.v_load0)
         # The clock (travel times, windows, shifts, paces) is the base's: the paths did not change.
         return priced._replace(time=base.time, ready=base.ready, due=base.due, svc=base.svc, timed=base.timed,
                                v_pace=base.v_pace, v_class=base.v_class)

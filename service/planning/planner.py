@@ -351,6 +351,12 @@ class Planner:
             if until is None or phase_stop.outer:
                 break
         routes, unserved = (best[1], best[2]) if best is not None else (bare(plans), result.unserved)
+        for p in unserved:
+            if data.pin[p] >= 0:  # an order on board cannot be left behind
+                k = int(data.pin[p])
+                raise InvalidRequest("undeliverable", f"AGV {agvs[k].id!r} carries cargo "
+                                     f"{problem.stop_ids[problem.cargo_at(p)]!r} and no plan found drops it "
+                                     "inside its deliver_window and the AGV's shift", f"agvs[{k}].on_board")
         stopped = _stopped_by(None, o.iterations, stop, done)
         return routes, unserved_as_unassigned(unserved), done, params.n_ants, stopped
 

@@ -1,7 +1,8 @@
 """AGVs already under way: cargo they carry, stops they have been told to serve next.
 
 ``agvs[].on_board`` lists cargo an AGV already carries: in its load from the start, not
-visited again, brought to its end. ``agvs[].committed`` lists the cargo it serves next,
+visited again, brought to its end; a transport order on board is dropped on its route
+(at its ``deliver_to``, inside its ``deliver_window``), and is in its load until then. ``agvs[].committed`` lists the cargo it serves next,
 in that order: a frozen prefix the plan keeps and only appends to. The search plans the
 rest as if the AGV started at its last committed stop with the capacity and the distance
 left (see :func:`service.planning.fleet.fleet_data`); the reported route is the whole
@@ -26,6 +27,7 @@ class Underway:
 
     on_board: list[list[int]]
     committed: list[list[int]]
+    carrying: list[list[int]]  # the transport orders among on_board: dropped on the AGV's route
 
     @property
     def fixed(self) -> set[int]:
@@ -52,13 +54,14 @@ def underway(problem: Problem, request: PlanRequest) -> Underway:
                     raise InvalidRequest("unknown_cargo", f"{cid!r} is not a cargo of this request", field)
                 if cid in seen:
                     raise InvalidRequest("duplicate_cargo", f"cargo {cid!r} is already {seen[cid]}", field)
-                if request.cargo[place[cid] - 1].deliver_to is not None:
-                    raise InvalidRequest("unsupported", f"cargo {cid!r} is a transport order: an AGV under way "
-                                         "with one on board or committed cannot be planned yet", field)
+                if what == "committed" and request.cargo[place[cid] - 1].deliver_to is not None:
+                    raise InvalidRequest("unsupported", f"cargo {cid!r} is a transport order: committing an AGV "
+                                         "to one is not supported yet (put it on board once picked)", field)
                 seen[cid] = f"in agvs[{k}].{what}"
                 places.append(place[cid])
             out[what].append(places)
-    u = Underway(out["on_board"], out["committed"])
+    carrying = [[p for p in stops if request.cargo[p - 1].deliver_to is not None] for stops in out["on_board"]]
+    u = Underway(out["on_board"], out["committed"], carrying)
     _check_prefixes(problem, request, u)
     return u
 

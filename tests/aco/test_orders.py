@@ -16,8 +16,10 @@ from service.aco.fleet import FleetParams, solve_fleet
 from service.aco.routes import make_data
 
 
-def _instance(rng, orders: int, singles: int, k: int, cap: float, timed: bool):
-    """Places: 0 the depot, then (pick, drop) per order, then single picks."""
+def _instance(rng, orders: int, singles: int, k: int, cap: float, timed: bool, carried: int = 0):
+    """Places: 0 the depot, then (pick, drop) per order, then single picks. The last
+    ``carried`` orders ride on vehicle 0 from the start: their picks are not planned, their
+    drops are pinned to it."""
     m = 1 + 2 * orders + singles
     xy = rng.uniform(0, 100, (m, 2))
     dist = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
@@ -43,8 +45,14 @@ def _instance(rng, orders: int, singles: int, k: int, cap: float, timed: bool):
             due[q] = max(due[q], due[p] + 5 + dist[p, q])
         times = dict(time=dist, ready=ready, due=due, service=np.where(np.arange(m) > 0, 5.0, 0.0),
                      v_shift=np.tile([0.0, 2000.0], (k, 1)))
+    pin, load0 = np.full(m, -1, np.int32), np.zeros((k, 3))
+    for o in range(orders - carried, orders):
+        p, q = 1 + 2 * o, 2 + 2 * o
+        drop_of[p], priority[p], pin[q] = -1, 0.0, 0
+        load0[0] += demand[p]
     data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap_v,
-                     np.full(k, np.inf), drop_of=drop_of, **times)
+                     np.full(k, np.inf), drop_of=drop_of, pin=pin, v_load0=load0,
+                     moving=np.arange(k) == 0 if carried else None, **times)
     return data
 
 
@@ -53,7 +61,9 @@ def _feasible(data, routes) -> bool:
     m = data.cost.shape[0]
     for r, route in enumerate(routes):
         where = {x: i for i, x in enumerate(route)}
-        load, t, prev = np.zeros(3), data.ready[m + 2 * r], 0
+        load, t, prev = data.v_load0[r].copy(), data.ready[m + 2 * r], 0
+        if any(data.pin[x] >= 0 and data.pin[x] != r for x in route):
+            return False  # a drop of an order another vehicle carries
         for x in route:
             load += data.demand[x]
             if (load > data.v_cap[r] + 1e-9).any():
@@ -86,10 +96,12 @@ def test_every_plan_keeps_orders_whole_in_order_within_capacity_and_windows(seed
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 10_000), cap=st.sampled_from([8.0, 12.0, np.inf]), timed=st.booleans())
-def test_capacity_holds_for_the_load_on_board_at_every_moment(seed, cap, timed):
-    """Property: whatever the instance, every route the search returns is feasible."""
-    data = _instance(np.random.default_rng(seed), orders=6, singles=2, k=2, cap=cap, timed=timed)
+@given(seed=st.integers(0, 10_000), cap=st.sampled_from([8.0, 12.0, np.inf]), timed=st.booleans(),
+       carried=st.integers(0, 1))
+def test_capacity_holds_for_the_load_on_board_at_every_moment(seed, cap, timed, carried):
+    """Property: whatever the instance, every route the search returns is feasible (an
+    order on board from the start included)."""
+    data = _instance(np.random.default_rng(seed), orders=6, singles=2, k=2, cap=cap, timed=timed, carried=carried)
     result = solve_fleet(data, None, FleetParams(chain=100, n_ants=2), MaxIterations(2), seed=seed,
                          timed_chain=False)
     assert _feasible(data, result.routes)
@@ -138,3 +150,19 @@ def test_inconsistent_orders_are_refused(drop_of, demand_sign, message):
         make_data(np.zeros((3, 3)), np.zeros((3, 3)), demand, np.array([0, 1, 1.0]), np.zeros(1, np.int32),
                   np.zeros(1, np.int32), np.full((1, 3), np.inf), np.array([np.inf]),
                   drop_of=np.array(drop_of, np.int32))
+
+
+def test_an_order_on_board_is_dropped_by_its_vehicle_and_fills_it_until_then():
+    """Vehicle 1 starts with 5 on board, dropped at place 1; a pick of 5 (place 2) fits
+    its capacity of 6 only after that drop, and vehicle 0 may not make it."""
+    x = np.array([0.0, 1.0, 2.0])
+    dist = np.abs(x[:, None] - x[None])
+    demand = np.array([[0, 0, 0], [-5, 0, -1], [5, 0, 1]], float)
+    data = make_data(dist, dist, demand, np.array([0, 1, 1.0]), np.zeros(2, np.int32), np.zeros(2, np.int32),
+                     np.array([[6.0, np.inf, np.inf]] * 2), np.full(2, np.inf), moving=np.array([False, True]),
+                     pin=np.array([-1, 1, -1], np.int32), v_load0=np.array([[0, 0, 0], [5.0, 0, 1]]))
+    result = solve_fleet(data, None, FleetParams(chain=200), MaxIterations(3), seed=0, timed_chain=False)
+    assert 1 in result.routes[1] and 1 not in result.routes[0]
+    route = result.routes[1]
+    if 2 in route:
+        assert route.index(2) > route.index(1), "the pick waits for the drop"

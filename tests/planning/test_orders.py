@@ -90,7 +90,6 @@ def test_an_order_no_agv_can_deliver_in_time_is_unassigned(client):
 @pytest.mark.parametrize("change, field", [
     (lambda b: b["cargo"][2].update(deliver_window={"due": 5}), "cargo[2]"),
     (lambda b: b["cargo"][0].update(deliver_to="nowhere"), "cargo[0].deliver_to"),
-    (lambda b: b["agvs"][0].update(on_board=["a"]), "agvs[0].on_board[0]"),
     (lambda b: b["agvs"][0].update(committed=["b"]), "agvs[0].committed[0]"),
 ])
 def test_bad_orders_are_a_422_naming_the_field(client, change, field):
@@ -140,3 +139,27 @@ def test_an_order_the_full_fleet_leaves_behind_is_unassigned_once(client):
 def test_the_picture_of_orders_on_coordinates_marks_the_drops(client):
     r = client.post("/v1/plans", json=_line(), headers={"Accept": "image/svg+xml"})
     assert r.status_code == 200 and r.text.count('class="stop drop"') == 2
+
+
+def test_an_order_on_board_is_dropped_on_its_agv_s_route_and_fills_it_until_then(client):
+    """v carries a (5 kg, to x = 3) with room for 6: b (5 kg) waits for a's drop; w, the
+    other AGV, may not drop a."""
+    body = _line(capacity={"weight": 6}, on_board=["a"])
+    body["agvs"].append({"id": "w", "start": {"x": 3, "y": 0}})
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    route = next(r for r in plan["routes"] if r["agv"] == "v")
+    assert route["on_board"] == ["a"] and route["stops"].count("a") == 1
+    visits = {(x["cargo"], x["kind"]): x for x in route["visits"]}
+    assert visits[("a", "drop")]["load"]["weight"] == pytest.approx(
+        sum(x["load"]["weight"] for x in route["visits"] if x["cargo"] == "a") - 0)  # only its drop
+    if ("b", "pick") in visits:
+        assert route["stops"].index("b") > route["stops"].index("a")
+
+
+def test_an_order_on_board_that_cannot_be_dropped_in_time_is_a_422(client):
+    body = _line(on_board=["a"])
+    body["cargo"][0]["deliver_window"] = {"due": 1}  # 3 away
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["error"]["field"] == "agvs[0].on_board"
