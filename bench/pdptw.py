@@ -23,14 +23,13 @@ rounding. Gap = distance / best-known - 1.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bench import gaps
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
@@ -186,40 +185,12 @@ def main(argv: list[str] | None = None) -> None:
     planner = Planner(Settings(warmup=False))
     todo = args.names or names()
     planner.plan(PlanRequest.model_validate(request(read_li_lim(todo[0]), 0.2, 0)))  # compile or load the kernels
-    rows = []
-    for name in todo:
-        inst = read_li_lim(name)
-        row = {"instance": name, "vehicles": inst.vehicles, "bks": inst.bks}
-        for solver in args.solvers:
-            cost, elapsed, used = run_nahaco(inst, args.seconds, args.seed, planner) if solver == "nahaco" else \
-                run_pyvrp(inst, args.seconds, args.seed)
-            row[solver] = {"cost": cost, "gap": cost / inst.bks - 1, "seconds": elapsed, "routes": used}
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-    _print(rows, args)
-    if args.json:
-        Path(args.json).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
-                                               "args": vars(args), "rows": rows}, indent=1))
-
-
-def _print(rows: list[dict], args: argparse.Namespace) -> None:
-    solvers = args.solvers
-    print(f"\nLi & Lim PDPTW, {len(rows)} instances, {args.seconds:g} s each: distance vs PyVRP's best-known "
-          "(routes used / vehicles); every plan checked feasible\n")
-    print("| instance | " + " | ".join(solvers) + " |")
-    print("|---|" + "---|" * len(solvers))
-    for r in rows:
-        print(f"| {r['instance']} | " + " | ".join(
-            f"{100 * r[s]['gap']:+.2f}% ({r[s]['routes']}/{r['vehicles']})" for s in solvers) + " |")
-    for family in ("lc1", "lc2", "lr1", "lr2", "lrc1", "lrc2", ""):
-        sub = [r for r in rows if r["instance"].startswith(family)
-               and not (family in ("lr1", "lr2") and r["instance"].startswith("lrc"))]
-        if not sub:
-            continue
-        label = f"**{family or 'all'} ({len(sub)})**"
-        print(f"| {label} | " + " | ".join(
-            f"**{100 * np.nanmean([r[s]['gap'] for r in sub]):+.2f}%** ({np.mean([r[s]['seconds'] for r in sub]):.1f} s)"
-            for s in solvers) + " |")
+    runs = {"nahaco": lambda inst: run_nahaco(inst, args.seconds, args.seed, planner),
+            "pyvrp": lambda inst: run_pyvrp(inst, args.seconds, args.seed)}
+    rows = gaps.run_all(todo, read_li_lim, {s: runs[s] for s in args.solvers})
+    gaps.print_gaps(rows, args.solvers, f"Li & Lim PDPTW, {len(rows)} instances, {args.seconds:g} s each: distance "
+                    "vs PyVRP's best-known (routes used / vehicles); every plan checked feasible")
+    gaps.save(args.json, args, rows)
 
 
 if __name__ == "__main__":

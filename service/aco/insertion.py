@@ -237,8 +237,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
         e = a + 1
         delta = c(d, a, p) + c(d, p, q) + c(d, q, e) - c(d, a, e)
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, e) - dd(d, a, e)):
-            if not timed or (arrive(d, s.ts[a], a, p, d.v_pace[r]) <= d.due[p] + EPS and _drop_fits(
-                    d, s, arrive(d, s.ts[a], a, p, d.v_pace[r]), p, q, e, d.v_pace[r])):
+            tp = arrive(d, s.ts[a], a, p, d.v_pace[r]) if timed else 0.0
+            if not timed or (tp <= d.due[p] + EPS and _drop_fits(d, s, tp, p, q, e, d.v_pace[r])):
                 best_delta = delta
                 best_a = a
                 best_b = a

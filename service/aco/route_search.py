@@ -485,7 +485,6 @@ def order_descent(d, s, x, nbr, order, max_rounds):  # pragma: no cover
     moves would part a pick from its drop): each customer, a transport order as one,
     leaves its place for the cheapest feasible one anywhere, first improvement, until
     none improves. Returns the moves applied."""
-    m = d.cost.shape[0]
     moves = 0
     for _ in range(max_rounds):
         before = moves
