@@ -145,7 +145,8 @@ class Agv(_Strict):
                                    "order (deliver_to) on board is dropped on its route, its one stop")
     committed: list[NodeId] = Field(default_factory=list, description="Ids of request cargo it has been told to "
                                     "serve next, in that order: the plan keeps them first on its route and only "
-                                    "adds stops after them")
+                                    "adds stops after them. A transport order's id is its pick, or its drop where "
+                                    "the AGV already has it (on board or picked earlier here)")
 
 
 class MatrixInput(_Strict):

@@ -78,8 +78,9 @@ def fleet_data(problem: Problem, request: PlanRequest,
         for k in range(len(agvs)):
             # Cargo on board rides to the end (less capacity); a transport order on board
             # is in the load only until its drop.
-            kept = [p for p in moving.on_board[k] if p not in moving.carrying[k]]
-            cap[k] -= fixed_load(problem, kept + moving.committed[k])
+            kept = [p for p in moving.on_board[k] + moving.committed[k]
+                    if not problem.is_drop(p) and request.cargo[p - 1].deliver_to is None]
+            cap[k] -= fixed_load(problem, kept)
             load0[k] = fixed_load(problem, moving.carrying[k])
             max_distance[k] -= prefix_distance(problem, int(start[k]), moving.committed[k])
             if moving.committed[k]:

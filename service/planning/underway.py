@@ -2,7 +2,9 @@
 
 ``agvs[].on_board`` lists cargo an AGV already carries: in its load from the start, not
 visited again, brought to its end; a transport order on board is dropped on its route
-(at its ``deliver_to``, inside its ``deliver_window``), and is in its load until then. ``agvs[].committed`` lists the cargo it serves next,
+(at its ``deliver_to``, inside its ``deliver_window``), and is in its load until then.
+A transport order's id among the committed stops is its pick, or its drop where the AGV
+already has it: what it still has after them, the search drops. ``agvs[].committed`` lists the cargo it serves next,
 in that order: a frozen prefix the plan keeps and only appends to. The search plans the
 rest as if the AGV started at its last committed stop with the capacity and the distance
 left (see :func:`service.planning.fleet.fleet_data`); the reported route is the whole
@@ -27,7 +29,7 @@ class Underway:
 
     on_board: list[list[int]]
     committed: list[list[int]]
-    carrying: list[list[int]]  # the transport orders among on_board: dropped on the AGV's route
+    carrying: list[list[int]]  # transport orders on board after the committed stops: the search drops them
 
     @property
     def fixed(self) -> set[int]:
@@ -40,27 +42,34 @@ class Underway:
 
 
 def underway(problem: Problem, request: PlanRequest) -> Underway:
-    """Each AGV's on-board and committed cargo as places, checked."""
+    """Each AGV's on-board and committed cargo as places, checked. A transport order's id
+    in ``committed`` is its pick, or its drop where the AGV already has it (on board, or
+    picked earlier in the list)."""
     assert request.agvs is not None
     place = {cg.id: k for k, cg in enumerate(request.cargo, start=1)}
     seen: dict[object, str] = {}
     out: dict[str, list[list[int]]] = {"on_board": [], "committed": []}
+    carrying: list[list[int]] = []
     for k, agv in enumerate(request.agvs):
+        aboard: dict[object, int] = {}  # its transport orders picked and not yet dropped, in order
         for what in ("on_board", "committed"):
             places = []
             for i, cid in enumerate(getattr(agv, what)):
                 field = f"agvs[{k}].{what}[{i}]"
                 if cid not in place:
                     raise InvalidRequest("unknown_cargo", f"{cid!r} is not a cargo of this request", field)
+                order = request.cargo[place[cid] - 1].deliver_to is not None
+                if what == "committed" and cid in aboard:  # its drop
+                    places.append(int(problem.drop_place[aboard.pop(cid)]))
+                    continue
                 if cid in seen:
                     raise InvalidRequest("duplicate_cargo", f"cargo {cid!r} is already {seen[cid]}", field)
-                if what == "committed" and request.cargo[place[cid] - 1].deliver_to is not None:
-                    raise InvalidRequest("unsupported", f"cargo {cid!r} is a transport order: committing an AGV "
-                                         "to one is not supported yet (put it on board once picked)", field)
                 seen[cid] = f"in agvs[{k}].{what}"
                 places.append(place[cid])
+                if order:
+                    aboard[cid] = place[cid]
             out[what].append(places)
-    carrying = [[p for p in stops if request.cargo[p - 1].deliver_to is not None] for stops in out["on_board"]]
+        carrying.append(list(aboard.values()))
     u = Underway(out["on_board"], out["committed"], carrying)
     _check_prefixes(problem, request, u)
     return u
@@ -81,9 +90,17 @@ def _check_prefixes(problem: Problem, request: PlanRequest, u: Underway) -> None
     assert request.agvs is not None and problem.agv_start is not None and problem.agv_end is not None
     for k, agv in enumerate(request.agvs):
         what = "committed" if u.committed[k] else "on_board"
-        load = fixed_load(problem, u.on_board[k] + u.committed[k])
+        # What it has on board after each committed stop (a transport order's drop unloads it).
+        load = fixed_load(problem, u.on_board[k])
+        peak = load.copy()
+        for p in u.committed[k]:
+            if problem.is_drop(p):
+                load = load - fixed_load(problem, [problem.cargo_at(p)])
+            else:
+                load = load + fixed_load(problem, [p])
+            peak = np.maximum(peak, load)
         cap = agv.capacity
-        for dim, (limit, have) in enumerate(zip((cap.weight, cap.size, cap.items), load)):
+        for dim, (limit, have) in enumerate(zip((cap.weight, cap.size, cap.items), peak)):
             if limit is not None and have > limit + 1e-9:
                 name = ("weight", "size", "items")[dim]
                 raise InvalidRequest("over_capacity", f"its on-board and committed cargo come to {have:g} of "

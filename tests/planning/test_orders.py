@@ -90,7 +90,8 @@ def test_an_order_no_agv_can_deliver_in_time_is_unassigned(client):
 @pytest.mark.parametrize("change, field", [
     (lambda b: b["cargo"][2].update(deliver_window={"due": 5}), "cargo[2]"),
     (lambda b: b["cargo"][0].update(deliver_to="nowhere"), "cargo[0].deliver_to"),
-    (lambda b: b["agvs"][0].update(committed=["b"]), "agvs[0].committed[0]"),
+    (lambda b: b["agvs"][0].update(committed=["b", "b", "b"]), "agvs[0].committed[2]"),
+    (lambda b: b["agvs"][0].update(capacity={"weight": 9}, committed=["a", "b"]), "agvs[0].committed"),
 ])
 def test_bad_orders_are_a_422_naming_the_field(client, change, field):
     body = copy.deepcopy(_line())
@@ -163,3 +164,16 @@ def test_an_order_on_board_that_cannot_be_dropped_in_time_is_a_422(client):
     r = client.post("/v1/plans", json=body)
     assert r.status_code == 422, r.text
     assert r.json()["error"]["field"] == "agvs[0].on_board"
+
+
+@pytest.mark.parametrize("agv, first", [
+    ({"committed": ["b"]}, ["b"]),  # its pick committed: the search drops it
+    ({"committed": ["b", "b"]}, ["b", "b"]),  # pick and drop committed
+    ({"on_board": ["a"], "committed": ["a"]}, ["a"]),  # on board, its drop committed first
+])
+def test_committed_stops_of_transport_orders_come_first(client, agv, first):
+    body = _line(**agv)
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    stops = plan["routes"][0]["stops"]
+    assert stops[:len(first)] == first
