@@ -38,6 +38,24 @@ def _edge_figures(req: dict) -> list[dict]:
     return out
 
 
+def _position_node(agv: dict) -> str | None:
+    """The node an AGV on an edge starts from, as the service names it."""
+    return f"{agv['id']}@position" if isinstance(agv.get("position"), dict) else None
+
+
+def _rest_of_edge(agv: dict, edges: list[dict], cm: dict) -> dict:
+    """The part of the edge an AGV is on that it still drives: length, time and congestion
+    pro rata, its traffic."""
+    (u, v), off = agv["position"]["edge"], agv["position"]["offset"]
+    i = next(k for k, e in enumerate(edges) if (e["source"], e["target"]) == (u, v)
+             or (not e.get("directed") and (e["target"], e["source"]) == (u, v)))
+    e = edges[i]
+    share = (e["length"] - off) / e["length"] if e["length"] > 0 else 0.0
+    t = e["time"] * share
+    return {"index": i, "target": v, "length": e["length"] - off, "time": t, "tc": e["tc"],
+            "con": t * cm["delta"] * e["tc"] / e["cap"]}
+
+
 def _metric(req: dict) -> str:
     if req.get("metric"):
         return req["metric"]
@@ -77,7 +95,10 @@ def check_plan(req: dict, resp: dict) -> None:
         if not fleet:
             return req.get("depot")
         agv = agvs[route["agv"]]
-        start = agv.get("start", req.get("depot"))
+        pos = agv.get("position")
+        if isinstance(pos, dict):  # on an edge: it starts at its own node, ends by default at the edge's end
+            return _position_node(agv) if which == "start" else agv.get("end", pos["edge"][1])
+        start = pos if pos is not None else agv.get("start", req.get("depot"))
         if which == "start" or agv.get("end") is None:
             return start if start is not None else req.get("depot")
         return agv["end"]
@@ -100,8 +121,11 @@ def check_plan(req: dict, resp: dict) -> None:
                 w = e["length"] + e["con"]
                 if not g.has_edge(u, v) or g[u][v]["weight"] > w:
                     g.add_edge(u, v, weight=w)
-        # Flows: traversals of each request edge by each route, from the reported paths.
-        flow = {r["agv"]: Counter(le["edge"] for leg in r["legs"] for le in leg["edges"]) for r in resp["routes"]}
+        # Flows: traversals of each request edge by each route, from the reported paths (the
+        # rest of the edge an AGV starts on is its own: it meets no other route's flow).
+        flow = {r["agv"]: Counter(le["edge"] for leg in r["legs"] for le in leg["edges"]
+                                  if le["source"] != _position_node(agvs.get(r["agv"], {})))
+                for r in resp["routes"]}
         total = sum(flow.values(), Counter())
 
     def attrs(name):
@@ -113,7 +137,7 @@ def check_plan(req: dict, resp: dict) -> None:
     for route in resp["routes"]:
         stops = route["stops"]
         carried = route.get("on_board", [])
-        assert stops or carried, "only AGVs that move are listed"
+        assert stops or carried or _position_node(agvs.get(route["agv"], {})), "only AGVs that move are listed"
         if fleet:
             agv = agvs[route["agv"]]
             assert carried == agv.get("on_board", []), "the cargo on board, as the request says"
@@ -135,6 +159,14 @@ def check_plan(req: dict, resp: dict) -> None:
                 d = con = induced = 0.0
                 for (u, v), le in zip(zip(path[:-1], path[1:]), legs_edges):
                     e = edges[le["edge"]]
+                    if u == _position_node(agvs.get(route["agv"], {})):  # the rest of the edge it is on
+                        e = _rest_of_edge(agvs[route["agv"]], edges, cm)
+                        assert (le["edge"], v) == (e["index"], e["target"]), "it first finishes its edge"
+                        assert le["length"] == approx(e["length"]) and le["traffic"] == approx(e["tc"])
+                        assert le["congestion"] == approx(e["con"])
+                        d += e["length"]
+                        con += le["congestion"]
+                        continue
                     ok = (e["source"], e["target"]) == (u, v) or (
                         not e.get("directed") and (e["target"], e["source"]) == (u, v))
                     assert ok, f"leg uses edge {le['edge']} that does not join {u}->{v}"
@@ -148,7 +180,7 @@ def check_plan(req: dict, resp: dict) -> None:
                 if not fleet:
                     best = nx.shortest_path_length(g, a, b, weight="weight")
                     assert d + con == approx(best), "leg is a cheapest path"
-                elif a != b:
+                elif a != b and a in g:
                     assert nx.has_path(g, a, b)
             elif metric == "matrix":
                 i = 0 if leg["from"] not in cargo else index[leg["from"]]
@@ -217,7 +249,9 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
 
     def travel(leg: dict) -> float:
         if edges is not None:
-            return sum(edges[le["edge"]]["time"] + edges[le["edge"]]["con"] for le in leg["edges"])
+            rest = _rest_of_edge(agv, edges, cm) if _position_node(agv) else None
+            return sum((rest["time"] + rest["con"]) if le["source"] == _position_node(agv) else
+                       edges[le["edge"]]["time"] + edges[le["edge"]]["con"] for le in leg["edges"])
         i, j = index.get(leg["from"], 0), index.get(leg["to"], 0)
         con = given[i][j] if given and i != j else 0.0
         if duration is not None:

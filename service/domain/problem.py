@@ -16,7 +16,7 @@ from service.domain import cost as cm
 from service.domain.errors import InvalidRequest
 from service.domain.contraction import Contracted, PlacePaths, contract, leg_super_arcs, place_paths
 from service.domain.graph import WarehouseGraph, build_graph
-from service.domain.schemas import NodeId, PlanRequest, Point
+from service.domain.schemas import Edge, EdgePosition, Node, NodeId, PlanRequest, Point
 
 DEPOT = "depot"
 
@@ -44,6 +44,7 @@ class Problem:
     drop_place: np.ndarray | None = None  # (n,) each transport order's drop place, -1 for other stops
     attributes: np.ndarray | None = None  # (P, 3) size, weight, special of each place (Eq. 7)
     owner: np.ndarray | None = None  # (P,) the stop (1..n-1) each cargo place, a drop too, belongs to; else -1
+    virtual_edges: dict[int, int] | None = None  # graph edge of an AGV's position -> the request edge it is on
 
     def cargo_at(self, place: int) -> int:
         """The stop (1..n-1) a cargo place belongs to, its drop included; -1 for a terminal
@@ -138,6 +139,7 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
     """
     metric = _metric(request)
     _check_ids(request)
+    request, virtual = _positions(request, metric)
     graph = _graph(request, metric)
     if graph is not None:
         _check_path_sums(graph)
@@ -255,7 +257,64 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         drop_place=drop_place,
         attributes=attributes,
         owner=_owners(n, n + extra, drop_place),
+        virtual_edges=virtual or None,
     )
+
+
+def position_node(agv_id: NodeId) -> str:
+    """The node an AGV on an edge starts from (its first leg's first node)."""
+    return f"{agv_id}@position"
+
+
+def _positions(request: PlanRequest, metric: str) -> tuple[PlanRequest, dict[int, int]]:
+    """The request with each AGV's ``position`` as its start: a node id as is; a point on an
+    edge as a node of its own there, joined to the edge's target by the rest of the edge
+    (one way, so the route first finishes it; its length, free-flow time and congestion
+    pro rata, its traffic and capacity the edge's). Also: graph edge -> request edge."""
+    if not any(a.position is not None for a in request.agvs or []):
+        return request, {}
+    agvs, nodes, edges, virtual = [], None, None, {}
+    for k, agv in enumerate(request.agvs):
+        field = f"agvs[{k}].position"
+        if agv.position is None or not isinstance(agv.position, EdgePosition):
+            agvs.append(agv if agv.position is None else agv.model_copy(update={"start": agv.position,
+                                                                                  "position": None}))
+            continue
+        if metric != "graph" or request.warehouse is None:
+            raise InvalidRequest("position_needs_graph", "a position on an edge needs a warehouse graph", field)
+        if nodes is None:
+            nodes, edges = list(request.warehouse.nodes), list(request.warehouse.edges)
+            base = build_graph(request.warehouse, request.cost_model)
+        u, v = agv.position.edge
+        hit = [i for i, e in enumerate(request.warehouse.edges)
+               if (e.source, e.target) == (u, v) or (not e.directed and (e.target, e.source) == (u, v))]
+        if not hit:
+            one_way = any((e.target, e.source) == (u, v) for e in request.warehouse.edges)
+            raise InvalidRequest("unknown_edge", f"no edge {u!r} -> {v!r}" + (" (that edge is one-way the other way)"
+                                 if one_way else ""), f"{field}.edge")
+        i = hit[0]
+        length, off = float(base.edge_length[i]), agv.position.offset
+        if off > length + 1e-9:
+            raise InvalidRequest("out_of_range", f"offset {off:g} is beyond the edge's length {length:g}",
+                                 f"{field}.offset")
+        share = (length - off) / length if length > 0 else 0.0
+        a, b = base.xyz[base.index[u]], base.xyz[base.index[v]]
+        at = a + (b - a) * (off / length if length > 0 else 1.0)
+        name = position_node(agv.id)
+        if name in base.index:
+            raise InvalidRequest("duplicate_node", f"node id {name!r} is the name of AGV {agv.id!r}'s position",
+                                 field)
+        e = request.warehouse.edges[i]
+        nodes.append(Node(id=name, x=float(at[0]), y=float(at[1]), z=float(at[2])))
+        virtual[len(edges)] = i
+        edges.append(Edge(source=name, target=v, length=length - off, capacity=e.capacity, traffic=e.traffic,
+                          free_flow_time=float(base.edge_time[i]) * share, directed=True))
+        # Its route ends where it says, else at the end of the edge it is on.
+        agvs.append(agv.model_copy(update={"start": name, "position": None, "end": agv.end or v}))
+    update: dict = {"agvs": agvs}
+    if nodes is not None:
+        update["warehouse"] = request.warehouse.model_copy(update={"nodes": nodes, "edges": edges})
+    return request.model_copy(update=update), virtual
 
 
 def _owners(n: int, places: int, drop_place: np.ndarray) -> np.ndarray:

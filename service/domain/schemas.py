@@ -117,6 +117,14 @@ class Cargo(_Strict):
         return self
 
 
+class EdgePosition(_Strict):
+    """A point on a warehouse edge, driving towards ``edge[1]``."""
+
+    edge: tuple[NodeId, NodeId] = Field(description="[source, target]: the edge it is on, in the direction it "
+                                        "drives (a one-way edge only its own way)")
+    offset: NonNegative = Field(description="Length already driven from the source (at most the edge's length)")
+
+
 class Capacity(_Strict):
     """What one AGV carries at most; a missing dimension is unlimited."""
 
@@ -137,6 +145,10 @@ class Agv(_Strict):
                                 "plan a clock")
     speed: Positive = Field(1.0, ge=1e-6, le=1e6, description="Its speed as a factor of the free-flow speed: each of its legs "
                             "takes travel time / speed (the congestion delay included)")
+    position: NodeId | EdgePosition | None = Field(
+        None, description="Where it is now (an AGV under way), instead of start: a node id, or a point on an edge "
+        "that its route first finishes; its first leg then starts at a node named '<agv id>@position', and its "
+        "end defaults to the edge's target")
     available_at: Time | None = Field(None, description="When it is at its start (an AGV under way: when it "
                                       "gets there); its route starts then, or at its shift's start if later. "
                                       "Gives the plan a clock")
@@ -147,6 +159,13 @@ class Agv(_Strict):
                                     "serve next, in that order: the plan keeps them first on its route and only "
                                     "adds stops after them. A transport order's id is its pick, or its drop where "
                                     "the AGV already has it (on board or picked earlier here)")
+
+
+    @model_validator(mode="after")
+    def _one_start(self) -> Agv:
+        if self.position is not None and self.start is not None:
+            raise ValueError("give start or position (where an AGV under way is now), not both")
+        return self
 
 
 class MatrixInput(_Strict):

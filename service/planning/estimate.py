@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.domain.graph import undirected_pairs
-from service.domain.schemas import PlanRequest, Point
+from service.domain.schemas import EdgePosition, PlanRequest, Point
 
 # Seconds per search step; per edge read into the graph; per place pair of the matrices
 # (with a graph, and from coordinates).
@@ -44,8 +44,10 @@ def estimate(request: PlanRequest) -> Estimate:
     """Time to build the stop-to-stop costs and memory of the plan, from the request."""
     terminals = set()
     for agv in request.agvs or []:
-        for where in (agv.start, agv.end):
-            if where is not None:
+        for where in (agv.start, agv.end, agv.position):
+            if isinstance(where, EdgePosition):
+                terminals.add((*where.edge, where.offset))
+            elif where is not None:
                 terminals.add((where.x, where.y, where.z) if isinstance(where, Point) else where)
     places = 1 + len(request.cargo) + len(terminals) + sum(c.deliver_to is not None for c in request.cargo)
     wh = request.warehouse

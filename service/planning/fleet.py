@@ -32,7 +32,7 @@ from service.domain import cost as cm
 from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
-from service.domain.schemas import PlanRequest, Unassigned
+from service.domain.schemas import EdgePosition, PlanRequest, Unassigned
 from service.domain.errors import InvalidRequest
 from service.planning import timing
 from service.planning.report import PlannedRoute, place_attributes
@@ -125,8 +125,11 @@ def fleet_data(problem: Problem, request: PlanRequest,
         for q in carried:  # its drop alone, by this AGV
             drop_of[q], pin[drop[q]] = -1, k
             priority[drop[q]] = request.cargo[q - 1].priority
+    # An AGV under way, or on an edge it must finish, drives even with nothing to plan.
+    on_edge = np.array([isinstance(a.position, EdgePosition) for a in agvs])
+    drives = (moving.moving() if moving is not None else np.zeros(len(agvs), bool)) | on_edge
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
-                     end.astype(np.int32), cap, max_distance, moving.moving() if moving is not None else None,
+                     end.astype(np.int32), cap, max_distance, drives,
                      **(clock.data() if clock is not None else {}), drop_of=drop_of, pin=pin, v_load0=load0)
     return data, unassigned
 
@@ -371,5 +374,6 @@ def reroute_legs(
 
 
 def _with_arcs(routes: list[PlannedRoute], legs: list[list[np.ndarray]], c) -> list[PlannedRoute]:
-    return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.moves else None, r.carried)
+    return [PlannedRoute(r.agv, r.places, [c.expand(leg) for leg in legs[k]] if r.moves else None, r.carried,
+                         r.on_edge)
             for k, r in enumerate(routes)]

@@ -34,7 +34,7 @@ from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
 from service.domain.problem import DEPOT, Problem, build_problem
-from service.domain.schemas import Agv, ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
+from service.domain.schemas import Agv, EdgePosition, ModelRef, PlanRequest, PlanResponse, SolverReport, Unassigned
 from service.planning import fleet
 from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
@@ -287,7 +287,8 @@ class Planner:
             """The whole routes: from each AGV's position through its committed stops, then
             the search's, to its end."""
             return [PlannedRoute(agv=a.id, places=[int(problem.agv_start[k]), *moving.committed[k], *stops,
-                                                   int(problem.agv_end[k])], carried=tuple(moving.on_board[k]))
+                                                   int(problem.agv_end[k])], carried=tuple(moving.on_board[k]),
+                                 on_edge=isinstance(a.position, EdgePosition))
                     for k, (a, stops) in enumerate(zip(agvs, plans))]
 
         why_full = "capacity, distance or time windows and shifts" if request.timed else "capacity or distance"

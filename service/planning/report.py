@@ -41,6 +41,7 @@ class PlannedRoute:
     places: list[int]
     arcs: list[np.ndarray] | None = None
     carried: tuple[int, ...] = ()  # cargo places on board from the start
+    on_edge: bool = False  # it starts on an edge it must finish
 
     @property
     def stops(self) -> list[int]:
@@ -48,8 +49,9 @@ class PlannedRoute:
 
     @property
     def moves(self) -> bool:
-        """Whether the AGV drives: it has stops, or cargo on board to bring to its end."""
-        return bool(self.stops) or bool(self.carried)
+        """Whether the AGV drives: it has stops, cargo on board to bring to its end, or an
+        edge to finish."""
+        return bool(self.stops) or bool(self.carried) or self.on_edge
 
 
 def leg_arcs(problem: Problem, route: PlannedRoute) -> list[np.ndarray] | None:
@@ -163,7 +165,9 @@ def _graph_legs(problem: Problem, request: PlanRequest, route: PlannedRoute, leg
     extra = g.congestion(e, kappa * others)
     length = g.edge_length[e]
     tails, heads = g.arc_src[arcs].tolist(), g.weight.indices[arcs].tolist()
-    columns = (e.tolist(), length.tolist(), g.edge_time[e].tolist(), traffic.tolist(), con.tolist())
+    virtual = problem.virtual_edges or {}  # an AGV's position: the rest of the request edge it is on
+    columns = ([virtual.get(x, x) for x in e.tolist()], length.tolist(), g.edge_time[e].tolist(), traffic.tolist(),
+               con.tolist())
     out = []
     places = route.places
     for k, (i, j) in enumerate(pairwise(places)):

@@ -231,7 +231,9 @@ def _render_graph(request: PlanRequest, response: PlanResponse) -> str:
             run: list[tuple[float, float]] = []
             previous = None
             for nid in leg.path or []:
-                n = nodes[nid]
+                n = nodes.get(nid)
+                if n is None:  # an AGV's position on an edge: the route is drawn from the edge's end
+                    continue
                 if run and level[n.z] != previous:  # a lift: the run goes on in another panel
                     if len(run) > 1:
                         runs.append(run)

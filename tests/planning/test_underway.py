@@ -133,3 +133,48 @@ def test_a_bad_baseline_is_a_422(planner, baseline, agvs, code, field):
     with pytest.raises(InvalidRequest) as err:
         planner.plan(PlanRequest.model_validate(body))
     assert (err.value.code, err.value.field) == (code, field)
+
+
+def _on_edge(position: dict, **agv) -> dict:
+    body = tiny_request()
+    body["agvs"] = [{"id": "x", "position": position, **agv}, {"id": "y"}]
+    return body
+
+
+def test_an_agv_on_an_edge_first_finishes_it(client):
+    """x is a quarter along a -> b: its route starts with the rest of that edge (0.75 of
+    its length, time and congestion), and with nothing to serve it still drives it."""
+    for agv in ({}, {"shift": {"start": 1.0}}):
+        body = _on_edge({"edge": ["a", "b"], "offset": 0.25}, **agv)
+        plan = client.post("/v1/plans", json=body).json()
+        check_plan(body, plan)
+        x = next(r for r in plan["routes"] if r["agv"] == "x")
+        first = x["legs"][0]["edges"][0]
+        assert x["legs"][0]["path"][:2] == ["x@position", "b"] and first["edge"] == 0
+        assert first["length"] == pytest.approx(0.75)
+
+
+def test_an_agv_on_a_one_way_edge_drives_it_its_way(client):
+    """c -> g is one-way (the request's other g - c edge is 4 long and two-way)."""
+    body = _on_edge({"edge": ["c", "g"], "offset": 0.5})
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    x = next(r for r in plan["routes"] if r["agv"] == "x")
+    assert x["legs"][0]["path"][:2] == ["x@position", "g"]
+    body["warehouse"]["edges"] = [e for e in body["warehouse"]["edges"] if (e["source"], e["target"]) != ("g", "c")]
+    body["agvs"][0]["position"] = {"edge": ["g", "c"], "offset": 0.5}
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422 and r.json()["error"]["field"] == "agvs[0].position.edge"
+
+
+@pytest.mark.parametrize("agv, field", [
+    ({"position": {"edge": ["a", "b"], "offset": 2.0}}, "agvs[0].position.offset"),
+    ({"position": {"edge": ["a", "h"], "offset": 0.0}}, "agvs[0].position.edge"),
+    ({"position": "a", "start": "a"}, "agvs[0]"),
+])
+def test_bad_positions_are_a_422_naming_the_field(client, agv, field):
+    body = tiny_request()
+    body["agvs"] = [{"id": "x", **agv}]
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["error"]["field"] == field
