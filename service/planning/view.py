@@ -72,7 +72,8 @@ def _legend(response: PlanResponse, width: float, height: float, colours: dict) 
     # each other on one-level plans.
     out = [f'<text class="totals" x="{PAD}" y="15" font-size="13" font-weight="bold">{escape(head)}</text>',
            f'<text class="key" x="{PAD}" y="29" font-size="10" fill="#555">&#9632; depot or AGV end '
-           f'&#160; &#9633; lift &#160; edges: grey below utilisation 0.5, yellow to red up to 2</text>']
+           f'&#160; &#9633; lift &#160; numbered: stops (a square: a drop) &#160; edges: grey below utilisation 0.5, '
+           f'yellow to red up to 2</text>']
     y = height - 8 - 16 * (len(response.routes) - 1)
     for route in response.routes:
         c = colours[str(route.agv)]
