@@ -52,7 +52,7 @@ def _rest_of_edge(agv: dict, edges: list[dict], cm: dict) -> dict:
     e = edges[i]
     share = (e["length"] - off) / e["length"] if e["length"] > 0 else 0.0
     t = e["time"] * share
-    return {"index": i, "target": v, "length": e["length"] - off, "time": t, "tc": e["tc"],
+    return {"index": i, "target": v, "length": e["length"] - off, "time": t, "tc": e["tc"], "cap": e["cap"],
             "con": t * cm["delta"] * e["tc"] / e["cap"]}
 
 
@@ -223,14 +223,18 @@ def check_plan(req: dict, resp: dict) -> None:
     for key in ("distance", "congestion", "induced_congestion", "cost"):
         assert totals[key] == approx(sum(r[key] for r in resp["routes"]))
     if clock:
-        assert totals["makespan"] == approx(max(r["end_time"] for r in resp["routes"]))
+        assert totals["makespan"] == approx(max((r["end_time"] for r in resp["routes"]), default=0.0))
         assert totals["wait"] == approx(sum(v["wait"] for r in resp["routes"] for v in r["visits"]))
         assert totals["lateness"] == 0.0  # windows are hard
     else:
         assert not {"makespan", "wait", "lateness"} & set(totals), "no clock: no times"
     assert totals["agvs_used"] == len(resp["routes"])
-    if graph and total:
-        util = max((edges[e]["tc"] + cm["agv_traffic"] * f) / edges[e]["cap"] for e, f in total.items())
+    # The rest of the edge an AGV starts on counts as an edge of its own, driven once.
+    rests = [_rest_of_edge(agvs[r["agv"]], edges, cm) for r in resp["routes"]
+             if _position_node(agvs.get(r["agv"], {}))] if graph else []
+    if graph and (total or rests):
+        util = max([(edges[e]["tc"] + cm["agv_traffic"] * f) / edges[e]["cap"] for e, f in total.items()]
+                   + [(x["tc"] + cm["agv_traffic"]) / x["cap"] for x in rests])
         assert totals["max_utilisation"] == approx(util)
     elif not graph:
         assert totals["max_utilisation"] is None

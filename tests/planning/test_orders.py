@@ -8,6 +8,8 @@ from __future__ import annotations
 import copy
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
@@ -177,3 +179,34 @@ def test_committed_stops_of_transport_orders_come_first(client, agv, first):
     check_plan(body, plan)
     stops = plan["routes"][0]["stops"]
     assert stops[:len(first)] == first
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_mix_of_orders_picks_and_agvs_under_way_recomputes(client, data):
+    """Property: random orders and plain picks on the plane, drop windows, AGVs with room
+    for a few, some carrying an order: every answer is a plan that recomputes from the
+    request (tests/recompute.py), or a 422 that names a field."""
+    coord = st.floats(0, 20, allow_nan=False)
+    n = data.draw(st.integers(1, 7), label="cargo")
+    cargo = []
+    for k in range(n):
+        c = {"id": f"c{k}", "x": data.draw(coord), "y": data.draw(coord), "weight": data.draw(st.integers(1, 5))}
+        if data.draw(st.booleans()):
+            c["deliver_to"] = {"x": data.draw(coord), "y": data.draw(coord)}
+            if data.draw(st.booleans()):
+                c["deliver_window"] = {"due": data.draw(st.floats(5, 200))}
+        cargo.append(c)
+    agvs = [{"id": f"v{k}", "capacity": {"weight": data.draw(st.integers(5, 12))}}
+            for k in range(data.draw(st.integers(1, 3)))]
+    orders = [c["id"] for c in cargo if "deliver_to" in c]
+    if orders and data.draw(st.booleans()):
+        agvs[0]["on_board"] = [orders[0]]
+    body = {"depot": {"x": 10, "y": 10}, "cargo": cargo, "agvs": agvs, "cost_model": {"alpha": 0.0, "beta": 0.0},
+            "solver": {"seed": 1, "iterations": 2}}
+    r = client.post("/v1/plans", json=body)
+    if r.status_code == 422:
+        assert r.json()["error"]["field"]
+        return
+    assert r.status_code == 200, r.text
+    check_plan(body, r.json())

@@ -178,3 +178,38 @@ def test_bad_positions_are_a_422_naming_the_field(client, agv, field):
     r = client.post("/v1/plans", json=body)
     assert r.status_code == 422, r.text
     assert r.json()["error"]["field"] == field
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_agvs_under_way_on_a_graph_recompute(client, data):
+    """Property: on the tiny warehouse, AGVs on random edges (or nodes) with random cargo,
+    some of it transport orders, one carried, a shift or not: a plan that recomputes, or a
+    422 that names a field."""
+    body = tiny_request(iterations=2, seed=1)
+    wh = body["warehouse"]
+    nodes = [n["id"] for n in wh["nodes"]]
+    for c in body["cargo"]:
+        if data.draw(st.booleans()):
+            c["deliver_to"] = data.draw(st.sampled_from(nodes))
+    agvs = []
+    for k in range(data.draw(st.integers(1, 3))):
+        agv = {"id": f"v{k}", "capacity": {"weight": data.draw(st.sampled_from([12.0, 20.0]))}}
+        if data.draw(st.booleans()):
+            e = data.draw(st.sampled_from(wh["edges"]))
+            forward = e.get("directed") or data.draw(st.booleans())
+            agv["position"] = {"edge": [e["source"], e["target"]] if forward else [e["target"], e["source"]],
+                               "offset": data.draw(st.floats(0, 1))}
+        if data.draw(st.booleans()):
+            agv["shift"] = {"start": data.draw(st.floats(0, 5)), "end": data.draw(st.floats(60, 400))}
+        agvs.append(agv)
+    orders = [c["id"] for c in body["cargo"] if "deliver_to" in c]
+    if orders and data.draw(st.booleans()):
+        agvs[-1]["on_board"] = [orders[0]]
+    body["agvs"] = agvs
+    r = client.post("/v1/plans", json=body)
+    if r.status_code == 422:
+        assert r.json()["error"]["field"]
+        return
+    assert r.status_code == 200, r.text
+    check_plan(body, r.json())
