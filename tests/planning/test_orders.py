@@ -210,3 +210,16 @@ def test_any_mix_of_orders_picks_and_agvs_under_way_recomputes(client, data):
         return
     assert r.status_code == 200, r.text
     check_plan(body, r.json())
+
+
+def test_a_plan_of_orders_is_its_own_baseline(client):
+    """The first plan's routes (each order's id twice) as the baseline of the same request:
+    the search starts from them, and nothing is moved or dropped."""
+    body = _line()
+    body["agvs"].append({"id": "w"})
+    first = client.post("/v1/plans", json=body).json()
+    again = dict(body, baseline={"routes": [{"agv": r["agv"], "stops": r["stops"]} for r in first["routes"]]})
+    plan = client.post("/v1/plans", json=again).json()
+    check_plan(again, plan)
+    assert plan["totals"]["cost"] <= first["totals"]["cost"] + 1e-9
+    assert plan["changes"]["dropped"] == 0 and plan["changes"]["new"] == 0
