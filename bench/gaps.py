@@ -12,6 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from service.config import Settings
+from service.domain.schemas import PlanRequest
+from service.planning.planner import Planner
+
 # A solver on an instance: (cost, wall seconds, routes used).
 Run = Callable[[object], tuple[float, float, int]]
 
@@ -51,3 +55,26 @@ def save(path: str | None, args: argparse.Namespace, rows: list[dict]) -> None:
     if path:
         Path(path).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
                                           "args": vars(args), "rows": rows}, indent=1))
+
+
+def main(argv: list[str] | None, doc: str | None, names: Callable[[], list[str]], read: Callable[[str], object],
+         request: Callable[[object, float, int], dict], solvers: Callable[[argparse.Namespace, object], dict[str, Run]],
+         title: str) -> None:
+    """The command line: ``--seconds``, ``--names``, ``--solvers``, ``--seed``, ``--json``;
+    the planner's kernels compiled (or loaded) on the first instance before any clock runs.
+    ``solvers(args, planner)`` gives each solver's run; ``title`` is formatted with ``n``
+    (instances) and ``seconds``."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--names", nargs="*")
+    ap.add_argument("--solvers", nargs="*", default=["nahaco", "pyvrp"], choices=["nahaco", "pyvrp"])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    planner = Planner(Settings(warmup=False))
+    todo = args.names or names()
+    planner.plan(PlanRequest.model_validate(request(read(todo[0]), 0.2, 0)))
+    runs = solvers(args, planner)
+    rows = run_all(todo, read, {s: runs[s] for s in args.solvers})
+    print_gaps(rows, args.solvers, title.format(n=len(rows), seconds=args.seconds))
+    save(args.json, args, rows)

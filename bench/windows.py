@@ -16,7 +16,6 @@ same budget on the same figures (x 10 as integers). Gap = distance / best-known 
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from bench import gaps
-from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
 
@@ -136,22 +134,11 @@ def run_pyvrp(inst: Vrptw, seconds: float, seed: int) -> tuple[float, float, int
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--names", nargs="*")
-    ap.add_argument("--solvers", nargs="*", default=["nahaco", "pyvrp"], choices=["nahaco", "pyvrp"])
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--json")
-    args = ap.parse_args(argv)
-    planner = Planner(Settings(warmup=False))
-    todo = args.names or names()
-    planner.plan(PlanRequest.model_validate(request(read_solomon(todo[0]), 0.2, 0)))  # compile or load the kernels
-    runs = {"nahaco": lambda inst: run_nahaco(inst, args.seconds, args.seed, planner),
-            "pyvrp": lambda inst: run_pyvrp(inst, args.seconds, args.seed)}
-    rows = gaps.run_all(todo, read_solomon, {s: runs[s] for s in args.solvers})
-    gaps.print_gaps(rows, args.solvers, f"Solomon VRPTW, {len(rows)} instances, {args.seconds:g} s each: distance "
-                    "vs best-known (routes used / vehicles); every plan checked feasible")
-    gaps.save(args.json, args, rows)
+    gaps.main(argv, __doc__, names, read_solomon, request, lambda args, planner: {
+        "nahaco": lambda inst: run_nahaco(inst, args.seconds, args.seed, planner),
+        "pyvrp": lambda inst: run_pyvrp(inst, args.seconds, args.seed)},
+        "Solomon VRPTW, {n} instances, {seconds:g} s each: distance v"
+        "s best-known (routes used / vehicles); every plan checked feasible")
 
 
 if __name__ == "__main__":

@@ -62,6 +62,16 @@ def _metric(req: dict) -> str:
     return "graph" if "warehouse" in req else ("matrix" if "matrix" in req else "euclidean")
 
 
+def check_answer(req: dict, response) -> None:
+    """An HTTP answer to ``req`` is a plan that recomputes (:func:`check_plan`), or a 422
+    whose error names the field."""
+    if response.status_code == 422:
+        assert response.json()["error"]["field"], response.text
+        return
+    assert response.status_code == 200, response.text
+    check_plan(req, response.json())
+
+
 def check_plan(req: dict, resp: dict) -> None:
     """Assert that the response is a valid plan whose figures follow from ``req``."""
     cm = _cost_model(req)

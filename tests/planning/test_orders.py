@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import tiny_request
-from tests.recompute import check_plan
+from tests.recompute import check_answer, check_plan
 
 
 def _line(**agv) -> dict:
@@ -204,12 +204,7 @@ def test_any_mix_of_orders_picks_and_agvs_under_way_recomputes(client, data):
         agvs[0]["on_board"] = [orders[0]]
     body = {"depot": {"x": 10, "y": 10}, "cargo": cargo, "agvs": agvs, "cost_model": {"alpha": 0.0, "beta": 0.0},
             "solver": {"seed": 1, "iterations": 2}}
-    r = client.post("/v1/plans", json=body)
-    if r.status_code == 422:
-        assert r.json()["error"]["field"]
-        return
-    assert r.status_code == 200, r.text
-    check_plan(body, r.json())
+    check_answer(body, client.post("/v1/plans", json=body))
 
 
 def test_a_plan_of_orders_is_its_own_baseline(client):

@@ -12,7 +12,7 @@ from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.planner import Planner
 from tests.conftest import tiny_request
-from tests.recompute import check_plan
+from tests.recompute import check_answer, check_plan
 
 
 @pytest.fixture(scope="module")
@@ -207,9 +207,4 @@ def test_any_agvs_under_way_on_a_graph_recompute(client, data):
     if orders and data.draw(st.booleans()):
         agvs[-1]["on_board"] = [orders[0]]
     body["agvs"] = agvs
-    r = client.post("/v1/plans", json=body)
-    if r.status_code == 422:
-        assert r.json()["error"]["field"]
-        return
-    assert r.status_code == 200, r.text
-    check_plan(body, r.json())
+    check_answer(body, client.post("/v1/plans", json=body))
