@@ -214,6 +214,12 @@ def solve(
     if ls is not None and not out_of_time():
         best_cost, phase = timed("descent", lambda: ls.descend(best_tour)), "descent"
     best_local = phase == "descent"  # a local optimum: ants near it descend from their changes
+    # Without local search the ants' own best leads the colony (its stagnation count and
+    # best-so-far deposits), not the greedy tour the answer falls back on: ants that have
+    # not yet beaten that tour reset their trails every restart_after iterations and
+    # reinforce its edges, and 500 stops returned the greedy tour after 200 iterations
+    # with either heuristic (bench/RESULTS.md, the ablation).
+    own_tour, own_cost = None, np.inf
     tau = np.ones((n, n))
     tau_max = tau_min = 1.0
     history: list[float] = []
@@ -260,17 +266,24 @@ def solve(
                 if 64 * took["kick"] * chunk < remaining(stop):
                     chunk *= 2
         if it_cost < best_cost - 1e-12:
-            best_tour, best_cost, best_local, stale = it_tour.copy(), it_cost, it_local, 0
-        else:
+            best_tour, best_cost, best_local = it_tour.copy(), it_cost, it_local
+            stale = 0 if ls is not None else stale
+        elif ls is not None:
             stale += 1
+        if ls is None:
+            if it_cost < own_cost - 1e-12:
+                own_tour, own_cost, stale = it_tour.copy(), it_cost, 0
+            else:
+                stale += 1
         history.append(best_cost)
         if observer is not None:
             observer(iteration, best_cost, best_tour)
         if stop(best_cost):
             break
 
-        # MAX-MIN bounds from the best cost so far.
-        tau_max = 1.0 / (params.rho * best_cost) if best_cost > 0 else 1.0
+        # MAX-MIN bounds from the best cost so far (the ants' own without local search).
+        lead_tour, lead_cost = (best_tour, best_cost) if ls is not None else (own_tour, own_cost)
+        tau_max = 1.0 / (params.rho * lead_cost) if lead_cost > 0 else 1.0
         tau_min = tau_max * (1.0 - exponent) / ((n / 2.0 - 1.0) * exponent)
         if iteration == 1 or stale >= params.restart_after:
             tau.fill(tau_max)  # first bounds known, or stagnation: restart the trails
@@ -279,7 +292,7 @@ def solve(
         # Eq. 3: evaporate; Eq. 4-5: deposit Q / Cost, by the iteration-best ant and,
         # every few iterations, the best-so-far one (the MAX-MIN choice of depositors).
         tau *= 1.0 - params.rho
-        dep_tour, dep_cost = (best_tour, best_cost) if iteration % 5 == 0 else (it_tour, it_cost)
+        dep_tour, dep_cost = (lead_tour, lead_cost) if iteration % 5 == 0 else (it_tour, it_cost)
         nxt = np.roll(dep_tour, -1)
         tau[dep_tour, nxt] += params.q / max(dep_cost, 1e-12)
         if symmetric:
