@@ -214,12 +214,13 @@ def solve(
     if ls is not None and not out_of_time():
         best_cost, phase = timed("descent", lambda: ls.descend(best_tour)), "descent"
     best_local = phase == "descent"  # a local optimum: ants near it descend from their changes
-    # Without local search the ants' own best leads the colony (its stagnation count and
-    # best-so-far deposits), not the greedy tour the answer falls back on: ants that have
-    # not yet beaten that tour reset their trails every restart_after iterations and
-    # reinforce its edges, and 500 stops returned the greedy tour after 200 iterations
-    # with either heuristic (bench/RESULTS.md, the ablation).
-    own_tour, own_cost = None, np.inf
+    # The tour that leads the colony (its stagnation count, MAX-MIN bounds and best-so-far
+    # deposits): the best one, but without local search the ants' own best, not the
+    # greedy tour the answer falls back on. Ants that had not yet beaten that tour reset
+    # their trails every restart_after iterations and reinforced its edges, and 500 stops
+    # returned the greedy tour after 200 iterations with either heuristic
+    # (bench/RESULTS.md, the ablation).
+    lead_tour, lead_cost = (best_tour, best_cost) if ls is not None else (None, np.inf)
     tau = np.ones((n, n))
     tau_max = tau_min = 1.0
     history: list[float] = []
@@ -265,24 +266,20 @@ def solve(
                 # starts its acceptance walk again from the best tour it was given.
                 if 64 * took["kick"] * chunk < remaining(stop):
                     chunk *= 2
-        if it_cost < best_cost - 1e-12:
+        improved = it_cost < best_cost - 1e-12
+        if improved:
             best_tour, best_cost, best_local = it_tour.copy(), it_cost, it_local
-            stale = 0 if ls is not None else stale
-        elif ls is not None:
+        if it_cost < lead_cost - 1e-12:
+            lead_tour, lead_cost, stale = best_tour if improved else it_tour.copy(), it_cost, 0
+        else:
             stale += 1
-        if ls is None:
-            if it_cost < own_cost - 1e-12:
-                own_tour, own_cost, stale = it_tour.copy(), it_cost, 0
-            else:
-                stale += 1
         history.append(best_cost)
         if observer is not None:
             observer(iteration, best_cost, best_tour)
         if stop(best_cost):
             break
 
-        # MAX-MIN bounds from the best cost so far (the ants' own without local search).
-        lead_tour, lead_cost = (best_tour, best_cost) if ls is not None else (own_tour, own_cost)
+        # MAX-MIN bounds from the leading tour's cost.
         tau_max = 1.0 / (params.rho * lead_cost) if lead_cost > 0 else 1.0
         tau_min = tau_max * (1.0 - exponent) / ((n / 2.0 - 1.0) * exponent)
         if iteration == 1 or stale >= params.restart_after:

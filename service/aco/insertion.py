@@ -4,8 +4,9 @@ insertion, insertion and removal on multi-route solutions.
 A customer inserted after node a raises the load on board from a to its route's end; a
 transport order (pick p after a, its drop q after b, b at or after a) raises it only
 between them; a drop alone (an order the vehicle started with) lowers it from a on, and
-only its vehicle may serve it (``FleetData.pin``). Without transport orders the load only grows along a route, so a route's
-final load bounds every moment and one check per route suffices; with them each node
+only its vehicle may serve it (``FleetData.pin``). Without transport orders the load
+only grows along a route, so a route's final load bounds every moment and one check per
+route suffices; with them each node
 keeps the most on board from it to the end (``Sol.cm``), and an order's insertion walks
 b forwards from a, carrying the largest load and the pushed service starts between the
 two, so every pair of positions of a route is priced and checked in O(len^2) (the
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, joins, kernel, inline, refresh
+from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, refresh, within_cap
 
 
 @kernel
@@ -71,8 +72,7 @@ def fits_between(d, s, a, x, b, pace):  # pragma: no cover
 def room_after(d, s, r, a, w0, w1, w2):  # pragma: no cover
     """With transport orders: is there room for (w0, w1, w2) more on board from node a of
     route r to its end?"""
-    return (s.cm[a, 0] + w0 <= d.v_cap[r, 0] + EPS and s.cm[a, 1] + w1 <= d.v_cap[r, 1] + EPS
-            and s.cm[a, 2] + w2 <= d.v_cap[r, 2] + EPS)
+    return within_cap(d, r, s.cm[a, 0] + w0, s.cm[a, 1] + w1, s.cm[a, 2] + w2)
 
 
 @kernel
@@ -117,7 +117,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
                 h0 = max(h0, s.cl[a, 0])
                 h1 = max(h1, s.cl[a, 1])
                 h2 = max(h2, s.cl[a, 2])
-                if h0 > d.v_cap[r, 0] + EPS or h1 > d.v_cap[r, 1] + EPS or h2 > d.v_cap[r, 2] + EPS:
+                if not within_cap(d, r, h0, h1, h2):
                     break
             b = s.succ[a]
             gap -= 1
@@ -185,8 +185,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             h0 = s.cl[a, 0]
             h1 = s.cl[a, 1]
             h2 = s.cl[a, 2]
-            if (h0 + w0 > d.v_cap[r, 0] + EPS or h1 + w1 > d.v_cap[r, 1] + EPS
-                    or h2 + w2 > d.v_cap[r, 2] + EPS):
+            if not within_cap(d, r, h0 + w0, h1 + w1, h2 + w2):
                 a = sa
                 continue
             tp = 0.0
@@ -219,8 +218,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
                 h0 = max(h0, s.cl[b, 0])
                 h1 = max(h1, s.cl[b, 1])
                 h2 = max(h2, s.cl[b, 2])
-                if (h0 + w0 > d.v_cap[r, 0] + EPS or h1 + w1 > d.v_cap[r, 1] + EPS
-                        or h2 + w2 > d.v_cap[r, 2] + EPS):
+                if not within_cap(d, r, h0 + w0, h1 + w1, h2 + w2):
                     break
                 if timed:
                     t = arrive(d, t, prev, b, pace)

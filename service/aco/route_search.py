@@ -36,7 +36,9 @@ from service.aco.routes import (
     on_time,
     plan_cost,
     refresh,
+    partner,
     walk,
+    within_cap,
 )
 from service.aco.insertion import best_insertion, best_order_insertion, insert, insert_order, remove
 
@@ -533,7 +535,7 @@ def drop_late_orders(d, s):  # pragma: no cover
         start = m + 2 * r
         while s.rlen[r] > 0 and not _route_ok(d, s, r):
             y = s.pred[start + 1]
-            z = d.dlv[y] if d.dlv[y] >= 0 else d.pck[y]
+            z = partner(d, y)
             remove(d, s, y)
             if z >= 0 and s.route[z] >= 0:
                 remove(d, s, z)
@@ -543,10 +545,8 @@ def drop_late_orders(d, s):  # pragma: no cover
 @kernel
 def _route_ok(d, s, r):  # pragma: no cover
     start = d.cost.shape[0] + 2 * r
-    for q in range(3):
-        if s.cm[start, q] > d.v_cap[r, q] + EPS:
-            return False
-    return s.rdist[r] <= d.v_maxdist[r] + EPS and on_time(d, s, r)
+    return (within_cap(d, r, s.cm[start, 0], s.cm[start, 1], s.cm[start, 2])
+            and s.rdist[r] <= d.v_maxdist[r] + EPS and on_time(d, s, r))
 
 
 # ------------------------------------------------------------------ ruin and recreate
@@ -670,7 +670,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                     remove(d, s, y)
                     pending[np_] = y
                     np_ += 1
-                    z = d.dlv[y] if d.dlv[y] >= 0 else d.pck[y]
+                    z = partner(d, y)
                     if paired and z >= 0 and s.route[z] >= 0:  # a transport order leaves whole
                         if z == nxt:
                             nxt = s.succ[z]
@@ -801,9 +801,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                     if j >= 0 and s.route[j] < 0 and d.priority[j] > 0 and (
                             not paired or d.pck[j] < 0 or s.route[d.pck[j]] == r) and (  # a drop: its pick on board
                             d.pin[j] < 0 or d.pin[j] == r):  # an order this vehicle started with
-                        if (load0 + d.demand[j, 0] <= d.v_cap[r, 0] + EPS
-                                and load1 + d.demand[j, 1] <= d.v_cap[r, 1] + EPS
-                                and load2 + d.demand[j, 2] <= d.v_cap[r, 2] + EPS
+                        if (within_cap(d, r, load0 + d.demand[j, 0], load1 + d.demand[j, 1], load2 + d.demand[j, 2])
                                 and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
                                 and d.cost[lc, j] < 1e17
                                 and (not timed or _on_time_next(d, t, cur, j, end, d.v_pace[r]))

@@ -403,14 +403,22 @@ def on_time(d, s, r):  # pragma: no cover
     return True
 
 
+@inline
+def within_cap(d, r, l0, l1, l2):  # pragma: no cover
+    """Does a load of (l0, l1, l2) stay within vehicle r's capacity?"""
+    return l0 <= d.v_cap[r, 0] + EPS and l1 <= d.v_cap[r, 1] + EPS and l2 <= d.v_cap[r, 2] + EPS
+
+
 @kernel
 def fits(d, s, r, w0, w1, w2):  # pragma: no cover
     """Would route r's load plus (w0, w1, w2) stay within its vehicle's capacity?"""
-    return (
-        s.load[r, 0] + w0 <= d.v_cap[r, 0] + EPS
-        and s.load[r, 1] + w1 <= d.v_cap[r, 1] + EPS
-        and s.load[r, 2] + w2 <= d.v_cap[r, 2] + EPS
-    )
+    return within_cap(d, r, s.load[r, 0] + w0, s.load[r, 1] + w1, s.load[r, 2] + w2)
+
+
+@inline
+def partner(d, x):  # pragma: no cover
+    """The other node of x's transport order (its drop or its pick); -1 for a customer alone."""
+    return d.dlv[x] if d.dlv[x] >= 0 else d.pck[x]
 
 
 @kernel

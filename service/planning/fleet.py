@@ -92,7 +92,7 @@ def fleet_data(problem: Problem, request: PlanRequest,
     carry = problem.distance[np.arange(1, n), last]  # pick -> drop (0 without a drop)
     reach = np.isfinite(out) & np.isfinite(back)
     within = out + carry[None, :] + back <= max_distance[:, None] + _EPS
-    in_window, in_shift = clock.alone(start, end, drop) if clock is not None else (True, True)
+    in_window, in_shift = clock.alone(start, end, last) if clock is not None else (True, True)
     unassigned: list[Unassigned] = []
     plannable = np.zeros(n - 1, dtype=bool)
     fixed = moving.fixed if moving is not None else set()
@@ -166,15 +166,14 @@ class _Clock:
             place = p
         return t
 
-    def alone(self, start: np.ndarray, end: np.ndarray, drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def alone(self, start: np.ndarray, end: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K, cargo) whether each AGV alone serves each cargo (a transport order: its pick,
-        then its drop) before its due, and (K, cargo) whether it then gets back before its
-        shift ends."""
+        then its drop, ``last``: each cargo's place that it leaves the AGV at) before its due,
+        and (K, cargo) whether it then gets back before its shift ends."""
         n = self.n
         pace = self.pace[:, None]
         at = np.maximum(self.ready[None, 1:n], self.shift[:, :1] + pace * self.time[start][:, 1:n])
         in_window = at <= self.due[None, 1:n] + _EPS
-        last = np.where(drop >= 0, drop, np.arange(n))[1:]
         picks = np.arange(1, n)
         at_drop = np.maximum(self.ready[None, last], at + self.service[None, picks] + pace * self.time[picks, last])
         at_drop = np.where(last == picks, at, at_drop)  # no drop: the pick is the last of it
@@ -266,9 +265,7 @@ class LegClock:
     report's clock has it."""
 
     def __init__(self, problem: Problem, request: PlanRequest):
-        g, c = problem.graph, problem.contracted
-        free = np.add.reduceat(g.arc_time[c.arcs], c.arc_ptr[:-1]) if len(c.arcs) else np.zeros(0)
-        self.super_time = free + c.congestion
+        self.super_time = timing.super_arc_free_flow(problem) + problem.contracted.congestion
         self.ready, self.due = timing.windows(problem, request)
         self.service = timing.service_times(problem, request)
         self.shift, self.pace = timing.shifts(request), timing.paces(request)

@@ -26,8 +26,8 @@ def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
         if np.allclose(g.arc_time, g.arc_length / speed, rtol=1e-12, atol=0.0):
             free_flow = problem.distance / speed
         else:  # edges with their own free-flow times: sum them along the same trees
-            arc_time = np.add.reduceat(g.arc_time[c.arcs], c.arc_ptr[:-1]) if len(c.arcs) else np.zeros(0)
-            free_flow, _, _ = dijkstra_places(c.indptr, c.indices, c.weight, np.ascontiguousarray(arc_time),
+            free_flow, _, _ = dijkstra_places(c.indptr, c.indices, c.weight,
+                                              np.ascontiguousarray(super_arc_free_flow(problem)),
                                               c.congestion, paths.nodes, paths.nodes)
         return free_flow + problem.congestion
     given = request.matrix.duration if request.matrix is not None else None
@@ -38,6 +38,12 @@ def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
         np.fill_diagonal(times, 0.0)
         return times + problem.congestion
     return problem.distance / speed + problem.congestion
+
+
+def super_arc_free_flow(problem: Problem) -> np.ndarray:
+    """(A',) free-flow time of each super-arc of the contracted graph: its edges' sum."""
+    g, c = problem.graph, problem.contracted
+    return np.add.reduceat(g.arc_time[c.arcs], c.arc_ptr[:-1]) if len(c.arcs) else np.zeros(0)
 
 
 def service_times(problem: Problem, request: PlanRequest) -> np.ndarray:
