@@ -140,13 +140,11 @@ def _timeline(request: PlanRequest, response: PlanResponse, top: float, width: f
 
 
 def _visits(route) -> list[tuple[object, bool]]:
-    """(cargo id, is a drop) per stop: a transport order's second stop is its drop."""
-    seen: set = set()
-    out = []
-    for stop in route.stops:
-        out.append((stop, stop in seen))
-        seen.add(stop)
-    return out
+    """(cargo id, is a drop) per stop, as the route's visits say (a plan with transport
+    orders always has a clock); all picks without visits."""
+    if route.visits is not None:
+        return [(v.cargo, v.kind == "drop") for v in route.visits]
+    return [(stop, False) for stop in route.stops]
 
 
 def _stop_mark(x: float, y: float, colour: str, order: int, drop: bool) -> str:

@@ -166,3 +166,13 @@ def test_a_transport_order_s_drop_is_drawn_where_it_is_dropped(client):
     assert len(root.findall(".//s:rect[@class='stop drop']", NS)) == 1
     assert len(root.findall(".//s:circle[@class='stop']", NS)) == len(body["cargo"])
     assert [w.get("data-cargo") for w in root.findall(".//s:path[@class='window']", NS)] == ["p1"]
+
+
+def test_a_carried_order_s_one_stop_is_drawn_as_its_drop(client):
+    body = tiny_request()
+    body["agvs"] = [{"id": "x", "on_board": ["p1"]}]
+    body["cargo"][0]["deliver_to"] = "h"
+    req = PlanRequest.model_validate(body)
+    root = _tree(render(req, Planner(Settings(warmup=False)).plan(req)))
+    assert len(root.findall(".//s:rect[@class='stop drop']", NS)) == 1
+    assert len(root.findall(".//s:circle[@class='stop']", NS)) == len(body["cargo"]) - 1
