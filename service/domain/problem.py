@@ -276,7 +276,7 @@ def _positions(request: PlanRequest, metric: str) -> tuple[PlanRequest, dict[int
     agvs, nodes, edges, virtual = [], None, None, {}
     for k, agv in enumerate(request.agvs):
         field = f"agvs[{k}].position"
-        if agv.position is None or not isinstance(agv.position, EdgePosition):
+        if not isinstance(agv.position, EdgePosition):  # none, or a node id: its start
             agvs.append(agv if agv.position is None else agv.model_copy(update={"start": agv.position,
                                                                                   "position": None}))
             continue
