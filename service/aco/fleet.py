@@ -160,7 +160,7 @@ def solve_fleet(
     paired = bool(data.paired[0])
     descend = order_descent if paired else local_search  # the moves of local_search would part orders
     ants = [new_sol(data) for _ in range(params.n_ants)]
-    cur, save = new_sol(data), new_sol(data)
+    cur = new_sol(data)
     best = new_sol(data)
     scratch = new_scratch(data)
 
@@ -208,7 +208,7 @@ def solve_fleet(
             # the chain grows so that the ants keep a bounded share of the time.
             steps = params.chain if not timed_chain else \
                 max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
-            _anneal(data, cur, best, save, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
+            _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
             descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
@@ -254,7 +254,7 @@ class _Pace:
         return int(seconds / self.step_time) if self.step_time > 0 else 0
 
 
-def _anneal(data, cur, best, save, scratch, adj, custs, chain: int, params: FleetParams, schedule, stop, rng,
+def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParams, schedule, stop, rng,
             pace: _Pace) -> None:
     """``chain`` ruin-and-recreate steps in timed chunks, cooling with progress.
 
@@ -271,7 +271,7 @@ def _anneal(data, cur, best, save, scratch, adj, custs, chain: int, params: Flee
         t = time.perf_counter()
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
-            data, cur, best, save, scratch, adj, custs, steps, temp, temp, params.avg_removed,
+            data, cur, best, scratch, adj, custs, steps, temp, temp, params.avg_removed,
             params.max_string, params.blink, seed,
         )
         seed = -1  # later chunks continue the stream

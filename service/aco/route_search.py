@@ -597,8 +597,49 @@ def _dedupe(pending, removed, n, mark):  # pragma: no cover
     return k
 
 
+@inline
+def _keep(d, s, x, r, nt):  # pragma: no cover
+    """Before route r first changes in a step, keep its nodes (start to end) to undo it;
+    returns the number of routes kept."""
+    if x.touched[r]:
+        return nt
+    x.touched[r] = True
+    x.trail[nt] = r
+    k = x.seq_at[nt]
+    y = d.cost.shape[0] + 2 * r  # the route's start sentinel
+    end = y + 1
+    while y != end:
+        x.seq[k] = y
+        k += 1
+        y = s.succ[y]
+    x.seq[k] = end
+    x.seq_at[nt + 1] = k + 1
+    return nt + 1
+
+
 @kernel
-def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
+def _undo(d, s, x, nt, pending, np_, unserved):  # pragma: no cover
+    """Put back the routes kept by :func:`_keep` and unserve what was inserted elsewhere:
+    the step's solution becomes the one it started from (every sum refreshed as it was)."""
+    for q in range(np_):
+        z = pending[q]
+        s.route[z] = -1
+        s.succ[z] = -1
+        s.pred[z] = -1
+    for i in range(nt):
+        r = x.trail[i]
+        for k in range(x.seq_at[i], x.seq_at[i + 1] - 1):
+            a = x.seq[k]
+            b = x.seq[k + 1]
+            s.succ[a] = b
+            s.pred[b] = a
+            s.route[b] = r
+        refresh(d, s, r)
+    s.obj[0] = unserved
+
+
+@kernel
+def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                   avg_removed, max_string, blink, seed):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
 
@@ -608,6 +649,10 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     customers by increasing cost, itself first; ``x`` is the scratch space. Returns
     the number of improvements of ``best``. A ``seed`` < 0 continues the random stream
     of the previous call (on the same thread).
+
+    A rejected step is undone route by route (the few it changed) rather than by copying
+    the whole solution back: on 200 customers and 72 vehicles the two copies of every
+    step took about a quarter of its time.
     """
     if seed >= 0:
         np.random.seed(seed)
@@ -621,10 +666,10 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
     improved = 0
     for it in range(iters):
         temp = t_start * (t_end / t_start) ** (it / max(1, iters - 1)) if t_start > 0 else 0.0
-        copy_sol(s, save)
         cur_unserved = s.obj[0]
         cur_cost = plan_cost(s)
         np_ = 0
+        nt = 0
         late = False
         # Ruin: strings from routes near a random served customer.
         served = 0
@@ -663,6 +708,7 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                 y = z
                 while s.pos[y] > first_pos:
                     y = s.pred[y]
+                nt = _keep(d, s, x, r, nt)
                 for _ in range(length):
                     if y >= m:
                         break  # a string that took drops with it ran into the route's end
@@ -695,19 +741,27 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
         r_ = np.random.random() * 11.0
         how = 0 if r_ < 4 else (1 if r_ < 8 else (2 if r_ < 10 else 3))
         _sort_for_recreate(d, pending, x.keys, np_, how)
+        n_empty = _empty_routes(d, s, x)
         for q in range(np_):
             z = pending[q]
             if d.pck[z] >= 0:
                 continue  # a drop goes in with its pick
-            n_empty = _empty_routes(d, s, x)
             if d.dlv[z] >= 0:
                 a, b, _delta = best_order_insertion(d, s, z, blink, n_empty, x.empties)
-                if a >= 0:
-                    insert_order(d, s, z, a, b)
+            else:
+                a, _delta = best_insertion(d, s, z, blink, n_empty, x.empties)
+                b = -1
+            if a < 0:
                 continue
-            a, _delta = best_insertion(d, s, z, blink, n_empty, x.empties)
-            if a >= 0:
+            r = s.route[a]
+            opened = s.rlen[r] == 0
+            nt = _keep(d, s, x, r, nt)
+            if b >= 0:
+                insert_order(d, s, z, a, b)
+            else:
                 insert(d, s, z, a)
+            if opened:  # the empty routes' list changes only when one of them is taken
+                n_empty = _empty_routes(d, s, x)
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False
@@ -724,7 +778,9 @@ def ruin_recreate(d, s, best, save, x, adj, custs, iters, t_start, t_end,
                 best_cost = new_cost
                 improved += 1
         else:
-            copy_sol(save, s)
+            _undo(d, s, x, nt, pending, np_, cur_unserved)
+        for i in range(nt):
+            x.touched[x.trail[i]] = False
     return improved
 
 

@@ -224,6 +224,10 @@ class Scratch(NamedTuple):
     keys: np.ndarray  # (2n,) float64
     mark: np.ndarray  # (V,) bool
     w: np.ndarray  # (n + M,) float64 roulette weights
+    touched: np.ndarray  # (K,) bool: routes a ruin-and-recreate step has changed
+    trail: np.ndarray  # (K,) int32 ... in the order they were first changed
+    seq: np.ndarray  # (V,) int32 their nodes before the change, route after route
+    seq_at: np.ndarray  # (K + 1,) int32 where each touched route's nodes start in seq
 
 
 def new_scratch(data: FleetData) -> Scratch:
@@ -233,6 +237,8 @@ def new_scratch(data: FleetData) -> Scratch:
         ruined=np.zeros(k, np.bool_), empties=np.zeros(k, np.int32), perm=np.zeros(k, np.int32),
         pending=np.zeros(2 * m, np.int32), keys=np.zeros(2 * m), mark=np.zeros(v, np.bool_),
         w=np.zeros(2 * m + 16),
+        touched=np.zeros(k, np.bool_), trail=np.zeros(k, np.int32), seq=np.zeros(v, np.int32),
+        seq_at=np.zeros(k + 1, np.int32),
     )
 
 

@@ -99,13 +99,13 @@ def test_kept_sums_match_a_recount_and_the_report(congested):
     sym = data.cost + data.cost.T
     nbr = _customer_lists(sym, custs, 10)
     adj = custs[np.argsort(sym[:, custs], axis=1, kind="stable")].astype(np.int32)
-    s, best, save, check = new_sol(data), new_sol(data), new_sol(data), new_sol(data)
+    s, best, check = new_sol(data), new_sol(data), new_sol(data)
     x = new_scratch(data)
     construct(data, s, x, np.ones_like(eta_b), eta_b, cand, custs, 3)
     recount(data, s)
     assert local_search(data, s, x, nbr, custs, 20) > 0
     copy_sol(s, best)
-    ruin_recreate(data, s, best, save, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
+    ruin_recreate(data, s, best, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
     blind = req.model_copy(update={"cost_model": req.cost_model.model_copy(update={"agv_traffic": 0.0})})
     for sol in (s, best):
         copy_sol(sol, check)
