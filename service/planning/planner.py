@@ -48,8 +48,9 @@ _SOLVE_SHARE = 0.97
 # Writing the report costs about this much per stop (per leg): a graph leg carries some
 # 25 edge records (measured: 12 ms for 100 stops, 120 ms for 500); a metric leg one.
 _REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
-# A fleet search stops at the first share of the limit; re-routing the legs of each
-# phase's plan may go on until the second.
+# A fleet search whose routes congest each other stops at the first share of the limit;
+# re-routing the legs of each phase's plan may go on until the second. One whose routes
+# cannot (no graph, no AGV traffic) re-routes nothing and takes _SOLVE_SHARE.
 _FLEET_SOLVE_SHARE = 0.9
 _FLEET_REROUTE_SHARE = 0.95
 # Where in its schedule a fleet search whose routes congest each other starts a new phase
@@ -259,7 +260,8 @@ class Planner:
                 what = "the greedy tour" if result.phase == "greedy" else "the greedy tour after local search"
                 warnings.append(f"the time limit left no room for the colony: the plan is {what}")
         else:
-            criteria = stop(_FLEET_SOLVE_SHARE)
+            congests = fleet.interaction_weights(problem, request) is not None
+            criteria = stop(_FLEET_SOLVE_SHARE if congests else _SOLVE_SHARE)
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
                 problem, request, eta, beta, criteria, schedule(criteria), seed,
                 deadline=start + budget * _FLEET_REROUTE_SHARE - reserve,
