@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, refresh, within_cap
+from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, refresh_from, within_cap
 
 
 @kernel
@@ -50,7 +50,7 @@ def _link(d, s, x, a):  # pragma: no cover
 def insert(d, s, x, a):  # pragma: no cover
     """Serve customer x just after node a."""
     _link(d, s, x, a)
-    refresh(d, s, s.route[a])
+    refresh_from(d, s, s.route[a], a)
 
 
 @kernel
@@ -58,7 +58,7 @@ def insert_order(d, s, p, a, b):  # pragma: no cover
     """Serve pick p just after node a and its drop just after node b (b == a: right after p)."""
     _link(d, s, p, a)
     _link(d, s, d.dlv[p], p if b == a else b)
-    refresh(d, s, s.route[a])
+    refresh_from(d, s, s.route[a], a)
 
 
 @inline

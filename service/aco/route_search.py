@@ -36,6 +36,7 @@ from service.aco.routes import (
     on_time,
     plan_cost,
     refresh,
+    refresh_from,
     partner,
     walk,
     within_cap,
@@ -709,6 +710,8 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 while s.pos[y] > first_pos:
                     y = s.pred[y]
                 nt = _keep(d, s, x, r, nt)
+                # Nothing before the string changes, but a removed drop's pick may lie before it.
+                before = s.pred[y] if not paired else d.cost.shape[0] + 2 * r
                 for _ in range(length):
                     if y >= m:
                         break  # a string that took drops with it ran into the route's end
@@ -724,7 +727,7 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                         pending[np_] = z
                         np_ += 1
                     y = nxt
-                refresh(d, s, r)
+                refresh_from(d, s, r, before)
                 if not on_time(d, s, r):  # travel times without the triangle inequality
                     late = True
                 ruined[r] = True

@@ -294,9 +294,7 @@ def dd(d, a, b):  # pragma: no cover
 @kernel
 def refresh(d, s, r):  # pragma: no cover
     """Recompute route r's prefix sums and totals from its links."""
-    m = d.cost.shape[0]
-    x = m + 2 * r
-    end = x + 1
+    x = d.cost.shape[0] + 2 * r
     s.pos[x] = 0
     s.cl[x, 0] = d.v_load0[r, 0]
     s.cl[x, 1] = d.v_load0[r, 1]
@@ -305,7 +303,17 @@ def refresh(d, s, r):  # pragma: no cover
     s.cdr[x] = 0.0
     s.cc[x] = 0.0
     s.ccr[x] = 0.0
-    k = 0
+    refresh_from(d, s, r, x)
+
+
+@kernel
+def refresh_from(d, s, r, x):  # pragma: no cover
+    """Recompute route r's prefix sums after node x and its totals, where nothing up to
+    and including x has changed (an insertion after x, a removal of what followed it).
+    The sums after x are the same as :func:`refresh`'s, bit for bit. Times and peaks
+    depend on the whole route and are recomputed whole."""
+    end = d.cost.shape[0] + 2 * r + 1
+    k = s.pos[x]
     while x != end:
         y = s.succ[x]
         k += 1
