@@ -74,8 +74,10 @@ class Settings(BaseSettings):
     # cooling takes less than fleet_converge_tolerance off the best cost (or the time
     # limit ends one). A quiet spell of 10 iterations had stopped 300-cargo fleets at
     # 20-50% of their limit, still hot; one cooling of 3 n^2 steps, 100-cargo fleets
-    # 0.3-1% above the same search run to its limit.
-    fleet_converge_steps_per_pair: float = Field(1.5, gt=0)
+    # 0.3-1% above the same search run to its limit. A first cooling of 1.5 n^2 steps
+    # ended CVRPLIB X instances of 105-156 customers at 0.4-4.8 s of 5 s, +0.64% against
+    # +0.31% run to the limit; 10 n^2: +0.26% in 4.4 s (tuning seeds 2-3, 10 runs).
+    fleet_converge_steps_per_pair: float = Field(10.0, gt=0)
     fleet_converge_min_steps: int = Field(5_000, ge=1)
     fleet_converge_tolerance: float = Field(1e-3, ge=0)
 

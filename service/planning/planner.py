@@ -406,7 +406,7 @@ def fleet_coolings(settings: Settings, n_cargo: int) -> Coolings:
     """The convergence stop of a fleet search of ``n_cargo`` cargo (:class:`Coolings`).
 
     Its first cooling is quadratic in the cargo, as a step's recreate scans every route:
-    20 cargo take 5,000 steps, 100 cargo 15,000; later coolings double, until one takes
+    20 cargo take 5,000 steps, 100 cargo 100,000; later coolings double, until one takes
     less than ``fleet_converge_tolerance`` off the best cost."""
     s = settings
     first = max(s.fleet_converge_min_steps, math.ceil(s.fleet_converge_steps_per_pair * n_cargo * n_cargo))

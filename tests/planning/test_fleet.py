@@ -286,7 +286,7 @@ def test_a_converging_fleet_search_stops_by_work_not_by_a_quiet_spell(planner, m
     check_plan(body, first)
     assert first["solver"]["stopped_by"] == "converged" and first["solver"]["elapsed_ms"] < 5_000
     assert fleet_coolings(planner.settings, 20).progress() == 0.0
-    assert fleet_coolings(planner.settings, 100)._length == 15_000
+    assert fleet_coolings(planner.settings, 100)._length == 100_000
     monkeypatch.setattr(planner.settings, "fleet_converge_min_steps", 100_000)
     longer = plan(planner, body)
     assert longer["solver"]["iterations"] > first["solver"]["iterations"]
