@@ -210,9 +210,14 @@ def check_plan(req: dict, resp: dict) -> None:
             assert leg["induced_congestion"] == approx(induced)
             assert leg["handling"] == approx(handling)
             assert leg["cost"] == approx(handling + con)
-        for key in ("distance", "congestion", "induced_congestion", "cost"):
+        for key in ("distance", "congestion", "induced_congestion"):
             assert route[key] == approx(sum(leg[key] for leg in route["legs"]))
-        _check_clock(req, route, cargo, cm, edges if graph else None, clock)
+        late_cost = _check_clock(req, route, cargo, cm, edges if graph else None, clock)
+        if cm.get("lateness", 0.0) > 0 and clock:
+            assert route["late_cost"] == approx(late_cost)
+        else:
+            assert "late_cost" not in route
+        assert route["cost"] == approx(sum(leg["cost"] for leg in route["legs"]) + late_cost)
         load = [cargo[s] for s in dict.fromkeys(stops + carried)]
         assert route["load"]["items"] == len(load)
         assert route["load"]["weight"] == approx(sum(c.get("weight", 0.0) for c in load))
@@ -235,7 +240,12 @@ def check_plan(req: dict, resp: dict) -> None:
     if clock:
         assert totals["makespan"] == approx(max((r["end_time"] for r in resp["routes"]), default=0.0))
         assert totals["wait"] == approx(sum(v["wait"] for r in resp["routes"] for v in r["visits"]))
-        assert totals["lateness"] == 0.0  # windows are hard
+        lateness = sum(v["late"] for r in resp["routes"] for v in r["visits"])
+        if cm.get("lateness", 0.0) > 0:
+            assert totals["lateness"] == approx(lateness)
+            assert totals["late_cost"] == approx(sum(r["late_cost"] for r in resp["routes"]))
+        else:
+            assert totals["lateness"] == 0.0 and "late_cost" not in totals  # windows are hard
     else:
         assert not {"makespan", "wait", "lateness"} & set(totals), "no clock: no times"
     assert totals["agvs_used"] == len(resp["routes"])
@@ -250,13 +260,16 @@ def check_plan(req: dict, resp: dict) -> None:
         assert totals["max_utilisation"] is None
 
 
-def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict] | None, clock: bool) -> None:
+def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict] | None, clock: bool) -> float:
     """The route's times, from the request: each leg's travel time is its edges' free-flow
     times plus their congestion from the request's own traffic (or distance / speed plus
-    the given congestion without a graph); the other routes' delay is expected, apart."""
+    the given congestion without a graph); the other routes' delay is expected, apart.
+    Windows are hard, or soft with cost_model.lateness: returns the route's lateness cost."""
     if not clock:
         assert not {"visits", "start_time", "end_time"} & set(route), "no clock: no times"
-        return
+        return 0.0
+    soft = cm.get("lateness", 0.0)
+    late_cost = 0.0
     given = (req.get("matrix") or {}).get("congestion")
     duration = (req.get("matrix") or {}).get("duration")
     index = {c["id"]: k for k, c in enumerate(req["cargo"], start=1)}
@@ -292,14 +305,17 @@ def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict
         service = c.get("deliver_service_time" if drop else "service_time", default)
         window = c.get("deliver_window" if drop else "window") or {}
         start = max(now, window.get("ready", 0.0))  # an early AGV waits for the window
-        if window.get("due") is not None:
-            assert start <= window["due"] + 1e-9, f"{visit['cargo']!r} starts after its window's due"
+        late = max(0.0, start - window["due"]) if window.get("due") is not None else 0.0
+        if not soft:
+            assert late <= 1e-9, f"{visit['cargo']!r} starts after its window's due"
+        late_cost += soft * c.get("priority", 1.0) * late
         assert visit["kind"] == ("drop" if drop else "pick")
         assert visit["arrival"] == approx(now) and visit["wait"] == approx(start - now)
         assert visit["start"] == approx(start) and visit["departure"] == approx(start + service)
-        assert visit["expected_delay"] == approx(delay) and visit["late"] == 0.0
+        assert visit["expected_delay"] == approx(delay) and visit["late"] == approx(late if soft else 0.0)
         assert visit["load"] == {"weight": approx(weight), "size": approx(size), "items": items}
         now = start + service
     assert route["end_time"] == approx(now + pace * travel(route["legs"][-1]))
     if shift.get("end") is not None:
         assert route["end_time"] <= shift["end"] + 1e-9, "back after its shift's end"
+    return late_cost

@@ -159,6 +159,8 @@ def solve_fleet(
 
     paired = bool(data.paired[0])
     descend = order_descent if paired else local_search  # the moves of local_search would part orders
+    if data.soft[0]:
+        descend = _kept_if_better(descend, new_sol(data))
     ants = [new_sol(data) for _ in range(params.n_ants)]
     cur = new_sol(data)
     best = new_sol(data)
@@ -237,6 +239,17 @@ def solve_fleet(
         routes=routes, unserved=unserved, cost=float(plan_cost(best)),
         iterations=iteration, runtime=time.perf_counter() - start, history=history,
     )
+
+
+def _kept_if_better(descend, save: Sol):
+    """A descent whose result is kept only where the plan got no worse: with soft windows
+    the moves price their legs, not the lateness they push onto later stops."""
+    def guarded(data, s, scratch, nbr, order, rounds):
+        copy_sol(s, save)
+        descend(data, s, scratch, nbr, order, rounds)
+        if _ordered(s) > _ordered(save):
+            copy_sol(save, s)
+    return guarded
 
 
 # Wall time one chunk of the annealing chain may take: between chunks the stopping

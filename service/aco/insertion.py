@@ -98,6 +98,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     best_delta = np.inf
     timed = d.timed[0]
     paired = d.paired[0]
+    soft = d.soft[0]
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     pinned = d.pin[lx]
@@ -126,6 +127,8 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
                 a = b
                 continue
             delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
+            if soft:
+                delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
             if delta < best_delta and (
                 not limited or dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
             ) and (not timed or fits_between(d, s, a, x, b, d.v_pace[r])) and (
@@ -143,6 +146,8 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             continue
         b = a + 1
         delta = c(d, a, x) + c(d, x, b)
+        if soft:
+            delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
                 not timed or fits_between(d, s, a, x, b, d.v_pace[r])):
             best_delta = delta
@@ -167,6 +172,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
     best_b = -1
     best_delta = np.inf
     timed = d.timed[0]
+    soft = d.soft[0]
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     for r in range(d.v_cap.shape[0]):
@@ -195,6 +201,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
                     a = sa
                     continue
             pick = c(d, a, p) + c(d, p, sa) - c(d, a, sa)
+            if soft:
+                pick += d.late_w[p] * max(0.0, tp - d.soft_due[p])
             if pick >= best_delta:
                 # Where costs keep the triangle inequality the drop adds no less than 0
                 # wherever it goes, so no b can do better: skipping is exact there (Li &
@@ -205,6 +213,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             pick_dist = dd(d, a, p) + dd(d, p, sa) - dd(d, a, sa)
             # The drop right after the pick.
             delta = c(d, a, p) + c(d, p, q) + c(d, q, sa) - c(d, a, sa)
+            if soft:
+                delta += d.late_w[p] * max(0.0, tp - d.soft_due[p]) + late_at(d, tp, p, q, pace)
             if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, sa) - dd(d, a, sa)):
                 if not timed or _drop_fits(d, s, tp, p, q, sa, pace):
                     best_delta = delta
@@ -226,6 +236,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
                         break
                 sb = s.succ[b]
                 delta = pick + c(d, b, q) + c(d, q, sb) - c(d, b, sb)
+                if soft:
+                    delta += late_at(d, t, b, q, pace)
                 if delta < best_delta and dist_ok(d, s, r, pick_dist + dd(d, b, q) + dd(d, q, sb) - dd(d, b, sb)):
                     if not timed or _drop_fits(d, s, t, b, q, sb, pace):
                         best_delta = delta
@@ -241,6 +253,9 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             continue
         e = a + 1
         delta = c(d, a, p) + c(d, p, q) + c(d, q, e) - c(d, a, e)
+        if soft:
+            tp = arrive(d, s.ts[a], a, p, d.v_pace[r])
+            delta += d.late_w[p] * max(0.0, tp - d.soft_due[p]) + late_at(d, tp, p, q, d.v_pace[r])
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, e) - dd(d, a, e)):
             tp = arrive(d, s.ts[a], a, p, d.v_pace[r]) if timed else 0.0
             if not timed or (tp <= d.due[p] + EPS and _drop_fits(d, s, tp, p, q, e, d.v_pace[r])):
@@ -248,6 +263,14 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
                 best_a = a
                 best_b = a
     return best_a, best_b, best_delta
+
+
+@inline
+def late_at(d, t, a, x, pace):  # pragma: no cover
+    """Soft windows: the lateness cost of x served right after node a, whose service
+    started at t. What x's insertion pushes later is left to the route's exact cost, which
+    every annealing step compares (and the fleet colony's descents, on soft windows)."""
+    return d.late_w[x] * max(0.0, arrive(d, t, a, x, pace) - d.soft_due[x])
 
 
 @inline

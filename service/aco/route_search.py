@@ -218,7 +218,7 @@ def two_opt_star(d, s, a, b):  # pragma: no cover
             return False
         if s.cl[b, q] + s.load[ra, q] - s.cl[a, q] > d.v_cap[rb, q] + EPS:
             return False
-    delta = new_a + new_b - s.rcost[ra] - s.rcost[rb]
+    delta = new_a + new_b - s.cc[ea] - s.cc[eb]  # the legs' costs (rcost adds soft windows' lateness)
     if delta > -EPS:
         return False
     if d.timed[0] and not (_tail_on_time(d, s, a, xb, lb, ea, empty_b) and _tail_on_time(d, s, b, xa, la, eb, empty_a)):

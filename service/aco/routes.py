@@ -61,6 +61,9 @@ class FleetData(NamedTuple):
     paired: np.ndarray  # (1,) bool: transport orders, so load on board rises and falls along a route
     pin: np.ndarray  # (M,) int32 the vehicle that must serve a customer (the drop of an order it has on board); -1: any
     v_load0: np.ndarray  # (K, 3) on board at each vehicle's start (orders it carries, dropped on its route)
+    late_w: np.ndarray  # (M + 2K,) soft windows: cost per unit of time service starts after soft_due
+    soft_due: np.ndarray  # (M + 2K,) ... the due it is late after (inf: none)
+    soft: np.ndarray  # (1,) bool: some node has a soft window, so a route's cost holds its lateness
 
 
 class Sol(NamedTuple):
@@ -77,7 +80,7 @@ class Sol(NamedTuple):
     ccr: np.ndarray  # (V,) the same arcs' cost backwards
     load: np.ndarray  # (K, 3)
     rdist: np.ndarray  # (K,)
-    rcost: np.ndarray  # (K,) sum of leg costs
+    rcost: np.ndarray  # (K,) sum of leg costs (and, with soft windows, of its lateness)
     rlen: np.ndarray  # (K,) int32 customers on the route
     obj: np.ndarray  # (1,) unserved priority
     ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
@@ -104,6 +107,8 @@ def make_data(
     drop_of: np.ndarray | None = None,
     pin: np.ndarray | None = None,
     v_load0: np.ndarray | None = None,
+    late_weight: np.ndarray | None = None,
+    soft_due: np.ndarray | None = None,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
@@ -113,7 +118,10 @@ def make_data(
     window service must start in) and ``service`` (its duration), per vehicle ``v_shift``
     (K, 2) (leaves its start no earlier, is back at its end no later) and ``v_speed`` (K,)
     (a leg takes ``time`` / speed). Without a window or a shift nothing is timed and the
-    kernels keep no clock.
+    kernels keep no clock. Soft windows: per place ``late_weight`` (M,), the cost per unit
+    of time its service starts after ``soft_due`` (M,); a route's cost then holds its
+    lateness (at the earliest service starts, which no later start beats), and ``due``
+    should leave such places free.
 
     Transport orders: ``drop_of`` (M,) gives a pick's drop place (-1 for every other place).
     The pick and its drop are served by one vehicle, the pick first; the drop's ``demand``
@@ -151,7 +159,12 @@ def make_data(
         raise ValueError(f"v_shift must be ({k}, 2) and ready, due, service ({m},)")
     if (ready > due).any() or (shift[:, 0] > shift[:, 1]).any() or (service < 0).any():
         raise ValueError("windows and shifts must have start <= end, service times be >= 0")
-    timed = bool(np.isfinite(ready).any() or np.isfinite(due).any() or np.isfinite(shift).any())
+    late_w = np.zeros(m) if late_weight is None else np.asarray(late_weight, np.float64)
+    s_due = np.full(m, np.inf) if soft_due is None else np.asarray(soft_due, np.float64)
+    if late_w.shape != (m,) or s_due.shape != (m,) or (late_w < 0).any():
+        raise ValueError(f"late_weight must be ({m},) and >= 0, soft_due ({m},)")
+    soft = bool((late_w[np.isfinite(s_due)] > 0).any())
+    timed = bool(np.isfinite(ready).any() or np.isfinite(due).any() or np.isfinite(shift).any() or soft)
     if timed and (time is None or time.shape != (m, m)):
         raise ValueError(f"windows and shifts need a ({m}, {m}) time matrix")
     speed = np.ones(k) if v_speed is None else np.asarray(v_speed, np.float64)
@@ -194,6 +207,8 @@ def make_data(
         ready=node_ready, due=node_due, svc=node_svc, timed=np.array([timed]), v_pace=1.0 / speed,
         dlv=dlv, pck=pck, paired=np.array([bool((dlv >= 0).any() or (pin >= 0).any())]),
         pin=pin, v_load0=np.ascontiguousarray(load0),
+        late_w=np.concatenate([np.where(np.isfinite(s_due), late_w, 0.0), np.zeros(2 * k)]),
+        soft_due=np.concatenate([np.where(np.isfinite(s_due), s_due, big), np.full(2 * k, big)]), soft=np.array([soft]),
     )
 
 
@@ -370,6 +385,20 @@ def _refresh_times(d, s, r):  # pragma: no cover
         p = s.pred[x]
         s.tl[p] = min(d.due[p], s.tl[x] - pace * d.time[d.loc[p], d.loc[x]] - d.svc[p])
         x = p
+    if d.soft[0]:
+        s.rcost[r] = s.cc[end] + route_lateness(d, s, r)
+
+
+@kernel
+def route_lateness(d, s, r):  # pragma: no cover
+    """Soft windows: route r's cost of lateness at its earliest service starts."""
+    x = d.cost.shape[0] + 2 * r
+    end = x + 1
+    late = 0.0
+    while x != end:
+        late += d.late_w[x] * max(0.0, s.ts[x] - d.soft_due[x])
+        x = s.succ[x]
+    return late
 
 
 @inline
@@ -443,7 +472,7 @@ def dist_ok(d, s, r, extra):  # pragma: no cover
 
 @kernel
 def plan_cost(s):  # pragma: no cover
-    """The sum of the leg costs."""
+    """The sum of the leg costs (and of the lateness, with soft windows)."""
     return s.rcost.sum()
 
 
@@ -513,6 +542,17 @@ def set_routes(data: FleetData, s: Sol, routes: list[list[int]]) -> None:
             prev = x
         s.succ[prev], s.pred[m + 2 * r + 1] = m + 2 * r + 1, prev
     recount(data, s)
+
+
+def plan_lateness(data: FleetData, routes: list[list[int]]) -> float:
+    """Soft windows: the lateness cost of a plan (routes as for :func:`set_routes`) at its
+    earliest service starts; 0 without soft windows."""
+    if not data.soft[0]:
+        return 0.0
+    s = new_sol(data)
+    set_routes(data, s, routes)
+    m = data.cost.shape[0]
+    return float(sum(s.rcost[r] - s.cc[m + 2 * r + 1] for r in range(data.v_cap.shape[0])))
 
 
 def get_routes(data: FleetData, s: Sol) -> list[list[int]]:

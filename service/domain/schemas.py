@@ -193,6 +193,11 @@ class CostModel(_Strict):
     service_time: Time = Field(
         0.0, description="Service time of cargo without their own; given, the plan has a clock"
     )
+    lateness: NonNegative = Field(
+        0.0, description="Soft time windows: cost per unit of time a service (a pick, or a transport order's "
+        "drop) starts after its window's due, times the cargo's priority; 0 makes windows hard (a stop is never "
+        "planned late). Shifts stay hard"
+    )
 
 
 class SolverOptions(_Strict):
@@ -336,7 +341,10 @@ class Route(BaseModel):
     distance: float
     congestion: float
     induced_congestion: float
-    cost: float
+    cost: float = Field(description="The legs' cost, plus late_cost with soft windows")
+    late_cost: float | None = Field(None, exclude_if=_absent, description="With soft windows "
+                                    "(cost_model.lateness > 0): lateness x priority x each visit's late; absent "
+                                    "otherwise")
     on_board: list[NodeId] | None = Field(None, exclude_if=_absent, description="Cargo it carried from the start "
                                           "(agvs[].on_board), in its load; absent when none")
     visits: list[Visit] | None = Field(None, exclude_if=_absent, description="With a clock (a service_time "
@@ -371,6 +379,8 @@ class Totals(BaseModel):
     makespan: float | None = Field(None, exclude_if=_absent, description="With a clock: the latest end_time")
     wait: float | None = Field(None, exclude_if=_absent, description="With a clock: all routes' waiting")
     lateness: float | None = Field(None, exclude_if=_absent, description="With a clock: all visits' lateness")
+    late_cost: float | None = Field(None, exclude_if=_absent, description="With soft windows: all routes' "
+                                    "late_cost (in cost)")
 
 
 class ModelRef(BaseModel):

@@ -9,7 +9,8 @@ priced in the cost but is an expectation, not a schedule: it is reported per vis
 ``expected_delay``, not added to the arrival. An AGV with a ``speed`` factor takes each
 leg's time / speed. A route leaves at its AGV's shift start or
 when it is available, the later (default 0); service starts on arrival, or at the cargo's window's ``ready`` when the AGV
-is early (it waits). Windows are hard: the search never plans a late start. A transport
+is early (it waits). Windows are hard (the search never plans a late start) unless
+``cost_model.lateness`` makes them soft: a late start costs lateness x priority. A transport
 order's id comes twice in a route's stops: its pick (loaded), then its drop (unloaded,
 with its deliver_window and deliver_service_time).
 """

@@ -146,6 +146,13 @@ class _Clock:
                                      "speed, or the given durations)", "cost_model.speed")
         self.service = timing.service_times(problem, request)
         self.ready, self.due = timing.windows(problem, request)
+        # Soft windows: no due binds the search; a start after it costs lateness x priority.
+        self.late_weight = None
+        if request.cost_model.lateness > 0:
+            self.soft_due, self.due = self.due, np.full_like(self.due, np.inf)
+            cargo = np.array([problem.cargo_at(p) for p in range(problem.n_places)])
+            priority = np.array([0.0, *(c.priority for c in request.cargo)])
+            self.late_weight = np.where(cargo > 0, request.cost_model.lateness * priority[cargo], 0.0)
         self.shift = timing.shifts(request)
         self.pace = timing.paces(request)
         self.n = problem.n
@@ -182,8 +189,9 @@ class _Clock:
         return in_window, back <= self.shift[:, 1:] + _EPS
 
     def data(self) -> dict:
+        soft = {} if self.late_weight is None else {"late_weight": self.late_weight, "soft_due": self.soft_due}
         return {"time": self.time, "ready": self.ready, "due": self.due, "service": self.service,
-                "v_shift": self.shift, "v_speed": 1.0 / self.pace}
+                "v_shift": self.shift, "v_speed": 1.0 / self.pace, **soft}
 
 
 class CongestionPrices:
@@ -229,7 +237,8 @@ class CongestionPrices:
                            moving, drop_of=base.dlv, pin=base.pin, v_load0=base.v_load0)
         # The clock (travel times, windows, shifts, paces) is the base's: the paths did not change.
         return priced._replace(time=base.time, ready=base.ready, due=base.due, svc=base.svc, timed=base.timed,
-                               v_pace=base.v_pace, v_class=base.v_class)
+                               v_pace=base.v_pace, v_class=base.v_class, late_w=base.late_w,
+                               soft_due=base.soft_due, soft=base.soft)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:

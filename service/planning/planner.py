@@ -30,6 +30,7 @@ from service.aco import (
     symmetric_costs,
 )
 from service.aco.fleet import FleetParams, solve_fleet
+from service.aco.routes import plan_lateness
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -347,6 +348,9 @@ class Planner:
             plans = result.routes
             if prices is not None:
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
+                # Re-routing keeps every service start that was on time on time, and a late route's
+                # legs unless a path makes it on time: its lateness is at most the search's.
+                cost += plan_lateness(data, plans)
                 key = (float(data.priority[result.unserved].sum()), cost)
                 if best is None or key < best[0]:
                     best = (key, routes, result.unserved)

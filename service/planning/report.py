@@ -102,6 +102,10 @@ def report(
     if clock:
         cargo_of: dict[NodeId, Cargo] = {c.id: c for c in request.cargo}
         out = [timeline(route, request, cargo_of) for route in out]
+        lateness = request.cost_model.lateness
+        if lateness > 0:  # soft windows: a late start costs, in the route's cost
+            late = [lateness * sum(cargo_of[v.cargo].priority * v.late for v in r.visits) for r in out]
+            out = [r.model_copy(update={"late_cost": lc, "cost": r.cost + lc}) for r, lc in zip(out, late)]
     utilisation = None
     if g is not None and total is not None and total.any():
         used = np.flatnonzero(total)
@@ -119,7 +123,9 @@ def report(
         visits = [v for r in out for v in r.visits]
         totals = totals.model_copy(update={"makespan": max((r.end_time for r in out), default=0.0),
                                            "wait": float(sum(v.wait for v in visits)),
-                                           "lateness": float(sum(v.late for v in visits))})
+                                           "lateness": float(sum(v.late for v in visits)),
+                                           **({"late_cost": float(sum(r.late_cost for r in out))}
+                                              if request.cost_model.lateness > 0 else {})})
     return out, totals
 
 

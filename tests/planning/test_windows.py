@@ -263,3 +263,92 @@ def test_a_timed_plan_re_routes_a_leg_only_where_its_route_stays_on_time():
     assert np.array_equal(legs[1][0], static[1][0]), "c2's way there stays direct: round it would be late"
     for k, (route, ls) in enumerate(zip(routes, legs)):
         assert clock.on_time(k, route.places, [clock.leg(leg) for leg in ls])
+
+
+def test_soft_windows_serve_late_at_lateness_times_priority(client):
+    """With cost_model.lateness a window no AGV can meet is served late, not unassigned:
+    each unit of time late costs lateness x the cargo's priority, in the route's cost."""
+    hard = _line({"d": {"due": 30}}, agvs=[{"id": "x"}])  # d is 40 away
+    plan = client.post("/v1/plans", json=hard).json()
+    check_plan(hard, plan)
+    assert [u["id"] for u in plan["unassigned"]] == ["d"] and "late_cost" not in plan["totals"]
+    soft = _line({"d": {"due": 30}}, agvs=[{"id": "x"}], cost_model={"lateness": 2.0})
+    soft["cargo"][3]["priority"] = 3.0
+    plan = client.post("/v1/plans", json=soft).json()
+    check_plan(soft, plan)
+    assert plan["unassigned"] == []
+    route = plan["routes"][0]
+    d = next(v for v in route["visits"] if v["cargo"] == "d")
+    assert d["late"] >= 10.0 - 1e-9
+    assert route["late_cost"] == pytest.approx(2.0 * 3.0 * d["late"])
+    assert plan["totals"]["late_cost"] == pytest.approx(route["late_cost"])
+    assert plan["totals"]["cost"] == pytest.approx(sum(leg["cost"] for leg in route["legs"]) + route["late_cost"])
+
+
+@pytest.mark.parametrize("priority_d, first", [(1.0, "a"), (10.0, "d")])
+def test_soft_windows_weigh_lateness_by_priority(client, priority_d, first):
+    """a (10 to the east, due 10) and d (40 to the west, due 40): either order drives 100,
+    and whichever comes second is late (a by 80, d by 20); the plan makes late the one
+    whose lateness costs less."""
+    body = {"depot": {"x": 0, "y": 0}, "solver": {"time_limit_ms": 300, "seed": 1},
+            "cost_model": {"lateness": 1.0},
+            "cargo": [{"id": "a", "x": 10.0, "y": 0.0, "window": {"due": 10.0}},
+                      {"id": "d", "x": -40.0, "y": 0.0, "window": {"due": 40.0}, "priority": priority_d}]}
+    plan = client.post("/v1/plans", json=body).json()
+    check_plan(body, plan)
+    assert plan["routes"][0]["stops"][0] == first
+    assert plan["totals"]["late_cost"] == pytest.approx(20.0 if first == "a" else 80.0)
+
+
+def test_soft_windows_price_a_late_drop_on_a_warehouse_fleet(client):
+    """A transport order's deliver_window is soft too, on a graph, with re-routed legs."""
+    body = tiny_request(iterations=4)
+    body["agvs"] = [{"id": "agv-1"}, {"id": "agv-2", "shift": {"end": 500.0}}]
+    body["cargo"][0]["deliver_to"] = "h"
+    body["cargo"][0]["deliver_window"] = {"due": 1.0}
+    body["cargo"][1]["window"] = {"due": 0.5}
+    body["cost_model"]["lateness"] = 0.5
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    plan = r.json()
+    check_plan(body, plan)
+    assert plan["unassigned"] == [] and plan["totals"]["late_cost"] > 0
+
+
+def test_a_negative_lateness_is_a_422_naming_it(client):
+    r = client.post("/v1/plans", json=_line({}, cost_model={"lateness": -1.0}))
+    assert r.status_code == 422 and r.json()["error"]["field"] == "cost_model.lateness"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_soft_window_plan_costs_its_legs_and_its_lateness(seed):
+    """Engine: with soft windows (no due binds) the plan's cost is its legs' cost plus
+    late_weight x lateness at the earliest service starts, recomputed here from its routes."""
+    rng = np.random.default_rng(seed)
+    m, k = 30, 3
+    xy = rng.uniform(0, 100, (m, 2))
+    dist = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
+    ready, due, service = _windows(rng, m, 200.0, (5.0, 30.0), 2.0)
+    shift = np.tile([0.0, np.inf], (k, 1))
+    weight = rng.uniform(0.5, 3.0, m)
+    weight[0] = 0.0
+    demand = np.zeros((m, 3))
+    demand[1:, 2] = 1
+    priority = np.ones(m)
+    priority[0] = 0
+    data = make_data(dist, dist, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32),
+                     np.full((k, 3), np.inf), np.full(k, np.inf), time=dist, ready=ready,
+                     due=np.full(m, np.inf), service=service, v_shift=shift, late_weight=weight, soft_due=due)
+    res = solve_fleet(data, None, FleetParams(chain=300), MaxIterations(3), seed=seed)
+    assert res.unserved == []
+    legs = late = 0.0
+    for route in res.routes:
+        t, prev = 0.0, 0
+        for c in route:
+            legs += dist[prev, c]
+            t = max(ready[c], t + service[prev] + dist[prev, c])
+            late += weight[c] * max(0.0, t - due[c])
+            prev = c
+        legs += dist[prev, 0] if route else 0.0
+    assert late > 0  # windows this tight: someone is late
+    assert res.cost == pytest.approx(legs + late, rel=1e-9)
