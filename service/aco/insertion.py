@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.aco.routes import EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, refresh_from, within_cap
+from service.aco.routes import (
+    EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
+)
 
 
 @kernel
@@ -202,7 +204,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
                     continue
             pick = c(d, a, p) + c(d, p, sa) - c(d, a, sa)
             if soft:
-                pick += d.late_w[p] * max(0.0, tp - d.soft_due[p])
+                pick += late_cost(d, p, tp)
             if pick >= best_delta:
                 # Where costs keep the triangle inequality the drop adds no less than 0
                 # wherever it goes, so no b can do better: skipping is exact there (Li &
@@ -214,7 +216,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             # The drop right after the pick.
             delta = c(d, a, p) + c(d, p, q) + c(d, q, sa) - c(d, a, sa)
             if soft:
-                delta += d.late_w[p] * max(0.0, tp - d.soft_due[p]) + late_at(d, tp, p, q, pace)
+                delta += late_cost(d, p, tp) + late_at(d, tp, p, q, pace)
             if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, sa) - dd(d, a, sa)):
                 if not timed or _drop_fits(d, s, tp, p, q, sa, pace):
                     best_delta = delta
@@ -253,11 +255,10 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             continue
         e = a + 1
         delta = c(d, a, p) + c(d, p, q) + c(d, q, e) - c(d, a, e)
+        tp = arrive(d, s.ts[a], a, p, d.v_pace[r]) if timed else 0.0
         if soft:
-            tp = arrive(d, s.ts[a], a, p, d.v_pace[r])
-            delta += d.late_w[p] * max(0.0, tp - d.soft_due[p]) + late_at(d, tp, p, q, d.v_pace[r])
+            delta += late_cost(d, p, tp) + late_at(d, tp, p, q, d.v_pace[r])
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, e) - dd(d, a, e)):
-            tp = arrive(d, s.ts[a], a, p, d.v_pace[r]) if timed else 0.0
             if not timed or (tp <= d.due[p] + EPS and _drop_fits(d, s, tp, p, q, e, d.v_pace[r])):
                 best_delta = delta
                 best_a = a
@@ -270,7 +271,7 @@ def late_at(d, t, a, x, pace):  # pragma: no cover
     """Soft windows: the lateness cost of x served right after node a, whose service
     started at t. What x's insertion pushes later is left to the route's exact cost, which
     every annealing step compares (and the fleet colony's descents, on soft windows)."""
-    return d.late_w[x] * max(0.0, arrive(d, t, a, x, pace) - d.soft_due[x])
+    return late_cost(d, x, arrive(d, t, a, x, pace))
 
 
 @inline

@@ -389,6 +389,12 @@ def _refresh_times(d, s, r):  # pragma: no cover
         s.rcost[r] = s.cc[end] + route_lateness(d, s, r)
 
 
+@inline
+def late_cost(d, x, t):  # pragma: no cover
+    """Soft windows: what node x costs when its service starts at t."""
+    return d.late_w[x] * max(0.0, t - d.soft_due[x])
+
+
 @kernel
 def route_lateness(d, s, r):  # pragma: no cover
     """Soft windows: route r's cost of lateness at its earliest service starts."""
@@ -396,7 +402,7 @@ def route_lateness(d, s, r):  # pragma: no cover
     end = x + 1
     late = 0.0
     while x != end:
-        late += d.late_w[x] * max(0.0, s.ts[x] - d.soft_due[x])
+        late += late_cost(d, x, s.ts[x])
         x = s.succ[x]
     return late
 

@@ -264,7 +264,7 @@ class Planner:
             congests = fleet.interaction_weights(problem, request) is not None
             criteria = stop(_FLEET_SOLVE_SHARE if congests else _SOLVE_SHARE)
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
-                problem, request, eta, beta, criteria, schedule(criteria), seed,
+                problem, request, eta, beta, criteria, schedule(criteria), seed, congests,
                 deadline=start + budget * _FLEET_REROUTE_SHARE - reserve,
                 heard=heard if on_progress is not None else None, respond=respond,
             )
@@ -274,7 +274,7 @@ class Planner:
                  problem.n - 1, response.totals.agvs_used, response.solver.elapsed_ms, response.totals.cost)
         return response
 
-    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, deadline, heard, respond):
+    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, congests, deadline, heard, respond):
         agvs = request.agvs
         moving = underway(problem, request)
         data, unassigned = fleet.fleet_data(problem, request, moving)
@@ -323,7 +323,6 @@ class Planner:
         # flows along those paths, and a leg re-routes only where its route stays on time
         # (fleet.LegClock). Pricing the re-routed paths instead cost 1.7 points on the
         # transport family's tuning seeds (bench.transport).
-        congests = fleet.interaction_weights(problem, request) is not None
         prices = fleet.CongestionPrices(problem, request, static_paths=request.timed) if congests else None
         clock = fleet.LegClock(problem, request) if congests and request.timed else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
