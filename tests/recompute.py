@@ -258,6 +258,38 @@ def check_plan(req: dict, resp: dict) -> None:
         assert totals["max_utilisation"] == approx(util)
     elif not graph:
         assert totals["max_utilisation"] is None
+    _check_changes(req, resp, cm)
+
+
+def _check_changes(req: dict, resp: dict, cm: dict) -> None:
+    """Against a baseline given by its routes: every stop kept, moved, reordered (fewest
+    stops whose moving gives the new order on an AGV), new or dropped, and the penalty."""
+    base = (req.get("baseline") or {}).get("routes")
+    if base is None:
+        return
+    def first(routes):  # cargo id -> (agv, rank), a transport order at its pick
+        out = {}
+        for r in routes:
+            for i, cid in enumerate(dict.fromkeys(r["stops"])):
+                out.setdefault(cid, (r["agv"], i))
+        return out
+    before, after = first(base), first(resp["routes"])
+    kept = reordered = 0
+    for r in resp["routes"]:
+        ranks = [before[c][1] for c in dict.fromkeys(r["stops"]) if c in before and before[c][0] == r["agv"]]
+        lis = [1] * len(ranks)  # a longest increasing subsequence, O(n^2) (the service sorts patiently)
+        for i in range(len(ranks)):
+            for j in range(i):
+                if ranks[j] < ranks[i]:
+                    lis[i] = max(lis[i], lis[j] + 1)
+        kept += max(lis, default=0)
+        reordered += len(ranks) - max(lis, default=0)
+    moved = sum(1 for c, (agv, _) in after.items() if c in before and before[c][0] != agv)
+    expect = {"kept": kept, "moved": moved, "reordered": reordered, "new": len(after.keys() - before.keys()),
+              "dropped": len(before.keys() - after.keys())}
+    got = resp["changes"]
+    assert {k: got[k] for k in expect} == expect
+    assert got["penalty"] == approx(cm.get("change_penalty", 0.0) * (moved + 0.5 * reordered))
 
 
 def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict] | None, clock: bool) -> float:

@@ -159,7 +159,7 @@ def solve_fleet(
 
     paired = bool(data.paired[0])
     descend = order_descent if paired else local_search  # the moves of local_search would part orders
-    if data.soft[0]:
+    if data.soft[0] or data.chg_w[0] > 0:
         descend = _kept_if_better(descend, new_sol(data))
     ants = [new_sol(data) for _ in range(params.n_ants)]
     cur = new_sol(data)
@@ -242,8 +242,9 @@ def solve_fleet(
 
 
 def _kept_if_better(descend, save: Sol):
-    """A descent whose result is kept only where the plan got no worse: with soft windows
-    the moves price their legs, not the lateness they push onto later stops."""
+    """A descent whose result is kept only where the plan got no worse: the moves price
+    their legs, not the lateness they push onto later stops (soft windows) nor the
+    stops they take off their baseline vehicle or order (a change penalty)."""
     def guarded(data, s, scratch, nbr, order, rounds):
         copy_sol(s, save)
         descend(data, s, scratch, nbr, order, rounds)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.aco.routes import (
-    EPS, arrive, c, dd, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
+    EPS, arrive, c, change_at, dd, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
 )
 
 
@@ -101,6 +101,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     timed = d.timed[0]
     paired = d.paired[0]
     soft = d.soft[0]
+    changing = d.chg_w[0] > 0
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     pinned = d.pin[lx]
@@ -131,6 +132,8 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
             delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
             if soft:
                 delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
+            if changing:
+                delta += change_at(d, r, a, x, b)
             if delta < best_delta and (
                 not limited or dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
             ) and (not timed or fits_between(d, s, a, x, b, d.v_pace[r])) and (
@@ -150,6 +153,8 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
         delta = c(d, a, x) + c(d, x, b)
         if soft:
             delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
+        if changing:
+            delta += change_at(d, r, a, x, b)
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
                 not timed or fits_between(d, s, a, x, b, d.v_pace[r])):
             best_delta = delta
@@ -175,6 +180,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
     best_delta = np.inf
     timed = d.timed[0]
     soft = d.soft[0]
+    changing = d.chg_w[0] > 0
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     for r in range(d.v_cap.shape[0]):
@@ -205,6 +211,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             pick = c(d, a, p) + c(d, p, sa) - c(d, a, sa)
             if soft:
                 pick += late_cost(d, p, tp)
+            if changing:  # an order's change is priced at its pick
+                pick += change_at(d, r, a, p, sa)
             if pick >= best_delta:
                 # Where costs keep the triangle inequality the drop adds no less than 0
                 # wherever it goes, so no b can do better: skipping is exact there (Li &
@@ -217,6 +225,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
             delta = c(d, a, p) + c(d, p, q) + c(d, q, sa) - c(d, a, sa)
             if soft:
                 delta += late_cost(d, p, tp) + late_at(d, tp, p, q, pace)
+            if changing:
+                delta += change_at(d, r, a, p, sa)
             if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, sa) - dd(d, a, sa)):
                 if not timed or _drop_fits(d, s, tp, p, q, sa, pace):
                     best_delta = delta
@@ -258,6 +268,8 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
         tp = arrive(d, s.ts[a], a, p, d.v_pace[r]) if timed else 0.0
         if soft:
             delta += late_cost(d, p, tp) + late_at(d, tp, p, q, d.v_pace[r])
+        if changing:
+            delta += change_at(d, r, a, p, e)
         if delta < best_delta and dist_ok(d, s, r, dd(d, a, p) + dd(d, p, q) + dd(d, q, e) - dd(d, a, e)):
             if not timed or (tp <= d.due[p] + EPS and _drop_fits(d, s, tp, p, q, e, d.v_pace[r])):
                 best_delta = delta

@@ -64,6 +64,9 @@ class FleetData(NamedTuple):
     late_w: np.ndarray  # (M + 2K,) soft windows: cost per unit of time service starts after soft_due
     soft_due: np.ndarray  # (M + 2K,) ... the due it is late after (inf: none)
     soft: np.ndarray  # (1,) bool: some node has a soft window, so a route's cost holds its lateness
+    base_v: np.ndarray  # (M,) int32 the vehicle a customer had in the baseline plan; -1: none (new)
+    base_i: np.ndarray  # (M,) int32 ... and its rank on that vehicle's baseline route
+    chg_w: np.ndarray  # (1,) float64 change penalty: per customer on another vehicle, half per one reordered
 
 
 class Sol(NamedTuple):
@@ -86,6 +89,7 @@ class Sol(NamedTuple):
     ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
     tl: np.ndarray  # (V,) latest service start at the node that keeps the rest on time
     cm: np.ndarray  # (V, 3) most on board from the node to its route's end (problems with transport orders)
+    tails: np.ndarray  # (V,) int32 scratch of a route's order count against its baseline (change penalty)
 
 
 def make_data(
@@ -109,6 +113,9 @@ def make_data(
     v_load0: np.ndarray | None = None,
     late_weight: np.ndarray | None = None,
     soft_due: np.ndarray | None = None,
+    base_vehicle: np.ndarray | None = None,
+    base_rank: np.ndarray | None = None,
+    change_penalty: float = 0.0,
 ) -> FleetData:
     """Check and pack a problem. ``moving`` marks vehicles that drive from their start to
     their end even with no customer (cargo on board, stops already committed): their
@@ -122,6 +129,12 @@ def make_data(
     of time its service starts after ``soft_due`` (M,); a route's cost then holds its
     lateness (at the earliest service starts, which no later start beats), and ``due``
     should leave such places free.
+
+    Stable re-plans: ``base_vehicle`` (M,) names the vehicle each customer had in the
+    plan being executed (-1: none) and ``base_rank`` (M,) its rank on that route. A
+    route's cost then holds ``change_penalty`` per customer it took from another vehicle
+    and half of it per customer of its own it serves out of the baseline's order (those
+    outside a longest run kept in that order). Each vehicle is then a class of its own.
 
     Transport orders: ``drop_of`` (M,) gives a pick's drop place (-1 for every other place).
     The pick and its drop are served by one vehicle, the pick first; the drop's ``demand``
@@ -179,8 +192,16 @@ def make_data(
         raise ValueError("only a drop alone (an order on board: demand <= 0) is pinned to a vehicle")
     if (load0 > v_cap + EPS).any():
         raise ValueError("a vehicle carries more at its start than its capacity")
+    base_v = np.full(m, -1, np.int32) if base_vehicle is None else np.asarray(base_vehicle, np.int32)
+    base_i = np.zeros(m, np.int32) if base_rank is None else np.asarray(base_rank, np.int32)
+    if base_v.shape != (m,) or base_i.shape != (m,) or base_v.max(initial=-1) >= k or change_penalty < 0:
+        raise ValueError(f"base_vehicle and base_rank must be ({m},) with vehicles below {k} or -1, "
+                         "change_penalty >= 0")
+    changing = change_penalty > 0 and bool((base_v >= 0).any())
     keys = np.column_stack([v_start, v_end, v_cap, v_maxdist, shift, speed])
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
+    if changing:  # alike vehicles are not interchangeable: their baseline stops differ
+        v_class = np.arange(k)
     big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
     terminals = np.unique(np.concatenate([v_start, v_end]))
 
@@ -209,6 +230,7 @@ def make_data(
         pin=pin, v_load0=np.ascontiguousarray(load0),
         late_w=np.concatenate([np.where(np.isfinite(s_due), late_w, 0.0), np.zeros(2 * k)]),
         soft_due=np.concatenate([np.where(np.isfinite(s_due), s_due, big), np.full(2 * k, big)]), soft=np.array([soft]),
+        base_v=base_v, base_i=base_i, chg_w=np.array([float(change_penalty) if changing else 0.0]),
     )
 
 
@@ -269,6 +291,7 @@ def new_sol(data: FleetData) -> Sol:
         obj=np.zeros(1),
         ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
         cm=np.zeros((v if data.paired[0] else 1, 3)),
+        tails=np.zeros(v if data.chg_w[0] > 0 else 1, np.int32),
     )
     clear(data, s)
     return s
@@ -352,6 +375,59 @@ def refresh_from(d, s, r, x):  # pragma: no cover
         _refresh_times(d, s, r)
     if d.paired[0]:
         _refresh_peaks(d, s, r)
+    if d.chg_w[0] > 0:
+        s.rcost[r] += route_changes(d, s, r)
+
+
+@kernel
+def route_changes(d, s, r):  # pragma: no cover
+    """Change penalty: route r's customers from another vehicle's baseline route, and half
+    for each of its own baseline customers outside a longest run it keeps in the
+    baseline's order (patience sorting over their baseline ranks: O(len log len))."""
+    x = s.succ[d.cost.shape[0] + 2 * r]
+    end = d.cost.shape[0] + 2 * r + 1
+    moved = 0
+    own = 0
+    run = 0  # length of the longest increasing run of baseline ranks so far
+    while x != end:
+        v = d.base_v[d.loc[x]]
+        if v >= 0 and v != r:
+            moved += 1
+        elif v == r:
+            own += 1
+            rank = d.base_i[d.loc[x]]
+            lo = 0
+            hi = run
+            while lo < hi:  # the first tail >= rank
+                mid = (lo + hi) // 2
+                if s.tails[mid] < rank:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            s.tails[lo] = rank
+            if lo == run:
+                run += 1
+        x = s.succ[x]
+    return d.chg_w[0] * (moved + 0.5 * (own - run))
+
+
+@inline
+def change_at(d, r, a, x, b):  # pragma: no cover
+    """Change penalty of customer x served on route r between adjacent nodes a and b:
+    the whole penalty off its baseline vehicle, half where a or b puts it out of its
+    baseline order there (the route's exact count is left to its cost)."""
+    v = d.base_v[d.loc[x]]
+    if v < 0:
+        return 0.0
+    if v != r:
+        return d.chg_w[0]
+    rank = d.base_i[d.loc[x]]
+    la = d.loc[a]
+    lb = d.loc[b]
+    if (a < d.cost.shape[0] and d.base_v[la] == r and d.base_i[la] > rank) or (
+            b < d.cost.shape[0] and d.base_v[lb] == r and d.base_i[lb] < rank):
+        return 0.5 * d.chg_w[0]
+    return 0.0
 
 
 @kernel
@@ -550,10 +626,10 @@ def set_routes(data: FleetData, s: Sol, routes: list[list[int]]) -> None:
     recount(data, s)
 
 
-def plan_lateness(data: FleetData, routes: list[list[int]]) -> float:
-    """Soft windows: the lateness cost of a plan (routes as for :func:`set_routes`) at its
-    earliest service starts; 0 without soft windows."""
-    if not data.soft[0]:
+def plan_penalties(data: FleetData, routes: list[list[int]]) -> float:
+    """What a plan (routes as for :func:`set_routes`) costs beyond its legs: lateness at
+    its earliest service starts (soft windows) and its change penalty; 0 without either."""
+    if not (data.soft[0] or data.chg_w[0] > 0):
         return 0.0
     s = new_sol(data)
     set_routes(data, s, routes)

@@ -198,6 +198,12 @@ class CostModel(_Strict):
         "drop) starts after its window's due, times the cargo's priority; 0 makes windows hard (a stop is never "
         "planned late). Shifts stay hard"
     )
+    change_penalty: NonNegative = Field(
+        0.0, description="With a baseline: cost per cargo stop the plan moves to another AGV than the "
+        "baseline's, and half of it per stop it serves out of the baseline's order on the same AGV (the "
+        "response's changes: moved, reordered). The search weighs it against the plan's cost; reported in "
+        "changes.penalty, not in the routes' costs. 0: no stop is held to the baseline"
+    )
 
 
 class SolverOptions(_Strict):
@@ -424,9 +430,11 @@ class Changes(BaseModel):
 
     kept: int = Field(description="On the same AGV, in the same order among the stops both plans give it")
     moved: int = Field(description="On another AGV")
-    reordered: int = Field(description="On the same AGV, in another order")
+    reordered: int = Field(description="On the same AGV, outside a longest run of its stops kept in the "
+                           "baseline's order: the fewest stops that, moved, give the new order")
     new: int = Field(description="Not in the baseline")
     dropped: int = Field(description="In the baseline, not on a route now (unassigned, on board, or gone)")
+    penalty: float = Field(0.0, description="cost_model.change_penalty x (moved + reordered / 2)")
 
 
 class PlanResponse(BaseModel):

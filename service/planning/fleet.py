@@ -130,8 +130,27 @@ def fleet_data(problem: Problem, request: PlanRequest,
     drives = (moving.moving() if moving is not None else np.zeros(len(agvs), bool)) | on_edge
     data = make_data(problem.cost, problem.distance, demand, priority, start.astype(np.int32),
                      end.astype(np.int32), cap, max_distance, drives,
-                     **(clock.data() if clock is not None else {}), drop_of=drop_of, pin=pin, v_load0=load0)
+                     **(clock.data() if clock is not None else {}), drop_of=drop_of, pin=pin, v_load0=load0,
+                     **_baseline_places(request, p))
     return data, unassigned
+
+
+def _baseline_places(request: PlanRequest, n_places: int) -> dict:
+    """The change penalty's arrays for :func:`make_data`: each cargo's AGV and rank in the
+    baseline (at its pick, where it is a transport order); nothing without a penalty."""
+    if request.baseline is None or request.baseline.routes is None or request.cost_model.change_penalty <= 0:
+        return {}
+    assert request.agvs is not None
+    vehicle = {a.id: k for k, a in enumerate(request.agvs)}
+    place = {c.id: k for k, c in enumerate(request.cargo, start=1)}
+    base_v = np.full(n_places, -1, np.int32)
+    base_i = np.zeros(n_places, np.int32)
+    for route in request.baseline.routes:
+        for rank, cid in enumerate(dict.fromkeys(route.stops)):
+            x = place.get(cid)
+            if x is not None and base_v[x] < 0:
+                base_v[x], base_i[x] = vehicle[route.agv], rank
+    return {"base_vehicle": base_v, "base_rank": base_i, "change_penalty": request.cost_model.change_penalty}
 
 
 class _Clock:
@@ -238,7 +257,8 @@ class CongestionPrices:
         # The clock (travel times, windows, shifts, paces) is the base's: the paths did not change.
         return priced._replace(time=base.time, ready=base.ready, due=base.due, svc=base.svc, timed=base.timed,
                                v_pace=base.v_pace, v_class=base.v_class, late_w=base.late_w,
-                               soft_due=base.soft_due, soft=base.soft)
+                               soft_due=base.soft_due, soft=base.soft, base_v=base.base_v, base_i=base.base_i,
+                               chg_w=base.chg_w)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:

@@ -30,7 +30,7 @@ from service.aco import (
     symmetric_costs,
 )
 from service.aco.fleet import FleetParams, solve_fleet
-from service.aco.routes import plan_lateness
+from service.aco.routes import plan_penalties
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -349,7 +349,7 @@ class Planner:
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 # Re-routing keeps every service start that was on time on time, and a late route's
                 # legs unless a path makes it on time: its lateness is at most the search's.
-                cost += plan_lateness(data, plans)
+                cost += plan_penalties(data, plans)
                 key = (float(data.priority[result.unserved].sum()), cost)
                 if best is None or key < best[0]:
                     best = (key, routes, result.unserved)

@@ -14,6 +14,7 @@ one. What cannot be kept (cargo named twice, a prefix over the AGV's capacity or
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,23 +185,41 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
 
 
 def changes(request: PlanRequest, routes) -> dict | None:
-    """Per cargo stop, the plan against the baseline: kept, moved, reordered, new, dropped."""
+    """Per cargo stop, the plan against the baseline: kept, moved, reordered, new, dropped,
+    and their penalty. A transport order counts once, at its pick."""
     if request.baseline is None:
         return None
-    before = {cid: (r.agv, i) for r in request.baseline.routes for i, cid in enumerate(r.stops)}
-    after = {cid: (r.agv, i) for r in routes for i, cid in enumerate(r.stops)}
-    counts = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped"), 0)
-    for cid in before.keys() - after.keys():
-        counts["dropped"] += 1
+    before = _first_stops(request.baseline.routes)
+    after = _first_stops(routes)
+    counts: dict = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped"), 0)
+    counts["dropped"] = len(before.keys() - after.keys())
     for cid, (agv, _) in after.items():
         if cid not in before:
             counts["new"] += 1
         elif before[cid][0] != agv:
             counts["moved"] += 1
-    # On one AGV, a stop is kept if its rank among the stops both plans give that AGV is the same.
     for r in routes:
-        common = [cid for cid in r.stops if before.get(cid, (None,))[0] == r.agv]
-        old = sorted(common, key=lambda cid: before[cid][1])
-        for a, b in zip(common, old):
-            counts["kept" if a == b else "reordered"] += 1
+        ranks = [before[cid][1] for cid in dict.fromkeys(r.stops) if before.get(cid, (None,))[0] == r.agv]
+        kept = longest_increasing_run(ranks)
+        counts["kept"] += kept
+        counts["reordered"] += len(ranks) - kept
+    counts["penalty"] = request.cost_model.change_penalty * (counts["moved"] + 0.5 * counts["reordered"])
     return counts
+
+
+def _first_stops(routes) -> dict:
+    """Each cargo id's (agv, rank on its route), at its first stop."""
+    out: dict = {}
+    for r in routes:
+        for i, cid in enumerate(dict.fromkeys(r.stops)):
+            out.setdefault(cid, (r.agv, i))
+    return out
+
+
+def longest_increasing_run(ranks: list[int]) -> int:
+    """The length of a longest strictly increasing subsequence (patience sorting)."""
+    tails: list[int] = []
+    for x in ranks:
+        i = bisect.bisect_left(tails, x)
+        tails[i:i + 1] = [x]
+    return len(tails)

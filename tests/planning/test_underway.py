@@ -101,7 +101,8 @@ def test_a_baseline_is_the_warm_start_and_the_answer_counts_its_changes(planner)
     check_plan(again, plan)
     served = sum(len(r["stops"]) for r in first["routes"])
     c = plan["changes"]
-    assert sum(c.values()) - c["dropped"] == sum(len(r["stops"]) for r in plan["routes"])
+    assert c["kept"] + c["moved"] + c["reordered"] + c["new"] == sum(len(r["stops"]) for r in plan["routes"])
+    assert c["penalty"] == 0.0  # no change_penalty
     assert c["new"] == 0 and c["dropped"] <= len(first["unassigned"]) + served
     assert plan["totals"]["cost"] <= first["totals"]["cost"] + 1e-6  # from the baseline, never worse
     # A new order and one gone: the new one is new, the gone one dropped.

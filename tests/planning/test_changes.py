@@ -1,0 +1,104 @@
+"""Stable re-plans (issue 23): a change penalty holds stops to the baseline's AGV and order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from service.aco.routes import make_data, plan_penalties
+from service.config import Settings
+from service.domain.schemas import PlanRequest
+from service.instances import fleet_request
+from service.planning.planner import Planner
+from service.planning.underway import longest_increasing_run
+from tests.recompute import check_plan
+
+
+@pytest.fixture(scope="module")
+def planner(tmp_path_factory) -> Planner:
+    return Planner(Settings(model_store=tmp_path_factory.mktemp("store"), warmup=False))
+
+
+def _plan(planner: Planner, body: dict) -> dict:
+    return planner.plan(PlanRequest.model_validate(body)).model_dump(mode="json", by_alias=True)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_the_searchs_change_cost_is_the_reports_count(data):
+    """Whatever the routes, a route's change cost in the kernels is the penalty times the
+    stops it took from another AGV plus half those out of its baseline order."""
+    k = data.draw(st.integers(1, 3))
+    n = data.draw(st.integers(1, 9))
+    m = n + 1  # place 0: every vehicle's terminal
+    base_v = np.array([-1] + data.draw(st.lists(st.integers(-1, k - 1), min_size=n, max_size=n)), np.int32)
+    base_i = np.zeros(m, np.int32)
+    for v in range(k):  # ranks along each baseline route, in a drawn order
+        mine = [x for x in range(1, m) if base_v[x] == v]
+        for rank, x in enumerate(data.draw(st.permutations(mine))):
+            base_i[x] = rank
+    owner = data.draw(st.lists(st.integers(0, k - 1), min_size=n, max_size=n))
+    routes = [data.draw(st.permutations([x for x in range(1, m) if owner[x - 1] == v])) for v in range(k)]
+    cost = np.ones((m, m))
+    fd = make_data(cost, cost, np.zeros((m, 3)), np.r_[0.0, np.ones(n)], np.zeros(k, np.int32),
+                   np.zeros(k, np.int32), np.full((k, 3), np.inf), np.full(k, np.inf),
+                   base_vehicle=base_v, base_rank=base_i, change_penalty=3.0)
+    moved = sum(1 for v, r in enumerate(routes) for x in r if base_v[x] >= 0 and base_v[x] != v)
+    reordered = sum(len(own) - longest_increasing_run(own)
+                    for v, r in enumerate(routes) for own in [[int(base_i[x]) for x in r if base_v[x] == v]])
+    assert plan_penalties(fd, routes) == pytest.approx(3.0 * (moved + 0.5 * reordered))
+
+
+def test_longest_increasing_run():
+    assert longest_increasing_run([]) == 0
+    assert longest_increasing_run([0, 1, 2, 3]) == 4
+    assert longest_increasing_run([1, 2, 3, 0]) == 3  # one stop moved to the end: one reordered
+    assert longest_increasing_run([3, 0, 1, 2]) == 3
+    assert longest_increasing_run([3, 2, 1, 0]) == 1
+
+
+def _shuffled_baseline(plan: dict) -> dict:
+    """The plan's routes with each route's stops reversed and two stops traded between the
+    first two routes: a worse plan for the AGVs to be executing."""
+    routes = [list(reversed(r["stops"])) for r in plan["routes"]]
+    routes[0][0], routes[1][0] = routes[1][0], routes[0][0]
+    return {"routes": [{"agv": r["agv"], "stops": s} for r, s in zip(plan["routes"], routes)]}
+
+
+def test_a_change_penalty_holds_the_plan_to_its_baseline_and_prices_what_changed(planner):
+    body = fleet_request(30, 3, seed=5, levels=2, aisles=4, slots=8, solver={"iterations": 3, "seed": 1})
+    first = _plan(planner, body)
+    assert len([r for r in first["routes"] if len(r["stops"]) >= 2]) >= 2
+    baseline = _shuffled_baseline(first)
+    free = _plan(planner, {**body, "baseline": baseline})
+    held = {**body, "baseline": baseline, "cost_model": {**body.get("cost_model", {}), "change_penalty": 1e6}}
+    plan = _plan(planner, held)
+    check_plan(held, plan)
+    c = plan["changes"]
+    assert c["moved"] == 0 and c["reordered"] == 0 and c["penalty"] == 0.0
+    assert c["kept"] == sum(len(r["stops"]) for r in baseline["routes"])
+    assert {r["agv"]: r["stops"] for r in plan["routes"]} == {
+        r["agv"]: r["stops"] for r in baseline["routes"] if r["stops"]}
+    # Without the penalty the search leaves the worse baseline, and the counts say how.
+    f = free["changes"]
+    assert free["totals"]["cost"] < plan["totals"]["cost"] - 1e-9
+    assert f["moved"] + f["reordered"] > 0 and f["penalty"] == 0.0
+    # A small penalty is reported as priced: per stop moved, and half per stop reordered.
+    some = {**held, "cost_model": {**held["cost_model"], "change_penalty": 0.5}}
+    s = _plan(planner, some)["changes"]
+    assert s["penalty"] == pytest.approx(0.5 * (s["moved"] + 0.5 * s["reordered"]))
+
+
+def test_with_a_change_penalty_a_new_order_goes_in_without_moving_the_others(planner):
+    body = fleet_request(24, 3, seed=4, levels=2, aisles=4, slots=8, solver={"iterations": 3, "seed": 2})
+    first = _plan(planner, body)
+    baseline = {"routes": [{"agv": r["agv"], "stops": r["stops"]} for r in first["routes"]]}
+    new = {**body["cargo"][0], "id": "rush"}
+    again = {**body, "cargo": [*body["cargo"], new], "baseline": baseline,
+             "cost_model": {**body.get("cost_model", {}), "change_penalty": 1e6}}
+    plan = _plan(planner, again)
+    check_plan(again, plan)
+    c = plan["changes"]
+    assert c["new"] == 1 and c["moved"] == 0 and c["reordered"] == 0 and c["dropped"] == 0
