@@ -285,11 +285,12 @@ def _check_changes(req: dict, resp: dict, cm: dict) -> None:
         kept += max(lis, default=0)
         reordered += len(ranks) - max(lis, default=0)
     moved = sum(1 for c, (agv, _) in after.items() if c in before and before[c][0] != agv)
+    left = len(before.keys() & {u["id"] for u in resp.get("unassigned", []) if u["reason"] == "fleet_capacity"})
     expect = {"kept": kept, "moved": moved, "reordered": reordered, "new": len(after.keys() - before.keys()),
-              "dropped": len(before.keys() - after.keys())}
+              "dropped": len(before.keys() - after.keys()), "unassigned": left}
     got = resp["changes"]
     assert {k: got[k] for k in expect} == expect
-    assert got["penalty"] == approx(cm.get("change_penalty", 0.0) * (moved + 0.5 * reordered))
+    assert got["penalty"] == approx(cm.get("change_penalty", 0.0) * (moved + left + 0.5 * reordered))
 
 
 def _check_clock(req: dict, route: dict, cargo: dict, cm: dict, edges: list[dict] | None, clock: bool) -> float:

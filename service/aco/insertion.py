@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.aco.routes import (
-    EPS, arrive, c, change_at, dd, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
+    EPS, arrive, c, change_at, dd, dropped_at, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
 )
 
 
@@ -33,6 +33,8 @@ def remove(d, s, x):  # pragma: no cover
     s.succ[x] = -1
     s.pred[x] = -1
     s.obj[0] += d.priority[d.loc[x]]
+    if d.chg_w[0] > 0:
+        s.obj[1] += dropped_at(d, d.loc[x])
 
 
 @kernel
@@ -46,6 +48,8 @@ def _link(d, s, x, a):  # pragma: no cover
     s.pred[b] = x
     s.route[x] = r
     s.obj[0] -= d.priority[d.loc[x]]
+    if d.chg_w[0] > 0:
+        s.obj[1] -= dropped_at(d, d.loc[x])
 
 
 @kernel

@@ -619,7 +619,7 @@ def _keep(d, s, x, r, nt):  # pragma: no cover
 
 
 @kernel
-def _undo(d, s, x, nt, pending, np_, unserved):  # pragma: no cover
+def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
     """Put back the routes kept by :func:`_keep` and unserve what was inserted elsewhere:
     the step's solution becomes the one it started from (every sum refreshed as it was)."""
     for q in range(np_):
@@ -637,6 +637,7 @@ def _undo(d, s, x, nt, pending, np_, unserved):  # pragma: no cover
             s.route[b] = r
         refresh(d, s, r)
     s.obj[0] = unserved
+    s.obj[1] = dropped
 
 
 @kernel
@@ -668,6 +669,7 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
     for it in range(iters):
         temp = t_start * (t_end / t_start) ** (it / max(1, iters - 1)) if t_start > 0 else 0.0
         cur_unserved = s.obj[0]
+        cur_dropped = s.obj[1]
         cur_cost = plan_cost(s)
         np_ = 0
         nt = 0
@@ -781,7 +783,7 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 best_cost = new_cost
                 improved += 1
         else:
-            _undo(d, s, x, nt, pending, np_, cur_unserved)
+            _undo(d, s, x, nt, pending, np_, cur_unserved, cur_dropped)
         for i in range(nt):
             x.touched[x.trail[i]] = False
     return improved

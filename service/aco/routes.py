@@ -85,7 +85,7 @@ class Sol(NamedTuple):
     rdist: np.ndarray  # (K,)
     rcost: np.ndarray  # (K,) sum of leg costs (and, with soft windows, of its lateness)
     rlen: np.ndarray  # (K,) int32 customers on the route
-    obj: np.ndarray  # (1,) unserved priority
+    obj: np.ndarray  # (2,) unserved priority; the change penalty of the baseline's customers unserved
     ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
     tl: np.ndarray  # (V,) latest service start at the node that keeps the rest on time
     cm: np.ndarray  # (V, 3) most on board from the node to its route's end (problems with transport orders)
@@ -288,7 +288,7 @@ def new_sol(data: FleetData) -> Sol:
         pos=np.zeros(v, np.int32), cl=np.zeros((v, 3)), cd=np.zeros(v), cdr=np.zeros(v),
         cc=np.zeros(v), ccr=np.zeros(v),
         load=np.zeros((k, 3)), rdist=np.zeros(k), rcost=np.zeros(k), rlen=np.zeros(k, np.int32),
-        obj=np.zeros(1),
+        obj=np.zeros(2),
         ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
         cm=np.zeros((v if data.paired[0] else 1, 3)),
         tails=np.zeros(v if data.chg_w[0] > 0 else 1, np.int32),
@@ -309,6 +309,10 @@ def clear(d, s):  # pragma: no cover - compiled
     s.succ[:] = -1
     s.pred[:] = -1
     s.obj[0] = d.priority.sum()
+    s.obj[1] = 0.0
+    if d.chg_w[0] > 0:
+        for x in range(m):
+            s.obj[1] += dropped_at(d, x)
     for r in range(k):
         a = m + 2 * r
         s.succ[a] = a + 1
@@ -409,6 +413,15 @@ def route_changes(d, s, r):  # pragma: no cover
                 run += 1
         x = s.succ[x]
     return d.chg_w[0] * (moved + 0.5 * (own - run))
+
+
+@inline
+def dropped_at(d, x):  # pragma: no cover
+    """Change penalty of place x left unserved: a stop of the baseline's is moved off its
+    vehicle (0 for a place not planned, or new)."""
+    if d.priority[x] > 0 and d.base_v[x] >= 0:
+        return d.chg_w[0]
+    return 0.0
 
 
 @inline
@@ -554,8 +567,9 @@ def dist_ok(d, s, r, extra):  # pragma: no cover
 
 @kernel
 def plan_cost(s):  # pragma: no cover
-    """The sum of the leg costs (and of the lateness, with soft windows)."""
-    return s.rcost.sum()
+    """The sum of the leg costs (and of the lateness, with soft windows, and the change
+    penalty, with a baseline)."""
+    return s.rcost.sum() + s.obj[1]
 
 
 @kernel
@@ -608,6 +622,11 @@ def recount(d, s):  # pragma: no cover
         if d.priority[x] > 0 and s.route[x] < 0:
             unserved += d.priority[x]
     s.obj[0] = unserved
+    s.obj[1] = 0.0
+    if d.chg_w[0] > 0:
+        for x in range(m):
+            if s.route[x] < 0:
+                s.obj[1] += dropped_at(d, x)
     for r in range(d.v_cap.shape[0]):
         refresh(d, s, r)
 
@@ -634,7 +653,7 @@ def plan_penalties(data: FleetData, routes: list[list[int]]) -> float:
     s = new_sol(data)
     set_routes(data, s, routes)
     m = data.cost.shape[0]
-    return float(sum(s.rcost[r] - s.cc[m + 2 * r + 1] for r in range(data.v_cap.shape[0])))
+    return float(sum(s.rcost[r] - s.cc[m + 2 * r + 1] for r in range(data.v_cap.shape[0])) + s.obj[1])
 
 
 def get_routes(data: FleetData, s: Sol) -> list[list[int]]:

@@ -434,7 +434,9 @@ class Changes(BaseModel):
                            "baseline's order: the fewest stops that, moved, give the new order")
     new: int = Field(description="Not in the baseline")
     dropped: int = Field(description="In the baseline, not on a route now (unassigned, on board, or gone)")
-    penalty: float = Field(0.0, description="cost_model.change_penalty x (moved + reordered / 2)")
+    unassigned: int = Field(0, description="Of the dropped, those the plan leaves unassigned for fleet_capacity "
+                            "(it could serve them, and serves others): moved off their AGV")
+    penalty: float = Field(0.0, description="cost_model.change_penalty x (moved + unassigned + reordered / 2)")
 
 
 class PlanResponse(BaseModel):

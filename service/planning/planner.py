@@ -229,7 +229,7 @@ class Planner:
                 routes=planned,
                 unassigned=unassigned,
                 totals=totals,
-                changes=changes(request, planned),
+                changes=changes(request, planned, unassigned),
                 solver=SolverReport(
                     heuristic=opts.heuristic, iterations=iterations,
                     elapsed_ms=round((time.perf_counter() - start) * 1000.0, 3), ants=ants, seed=seed,

@@ -184,15 +184,17 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
     return out
 
 
-def changes(request: PlanRequest, routes) -> dict | None:
-    """Per cargo stop, the plan against the baseline: kept, moved, reordered, new, dropped,
-    and their penalty. A transport order counts once, at its pick."""
+def changes(request: PlanRequest, routes, unassigned=()) -> dict | None:
+    """Per cargo stop, the plan against the baseline: kept, moved, reordered, new, dropped
+    (of which ``unassigned`` the plan chose to leave: fleet_capacity), and their penalty. A
+    transport order counts once, at its pick."""
     if request.baseline is None:
         return None
     before = _first_stops(request.baseline.routes)
     after = _first_stops(routes)
-    counts: dict = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped"), 0)
+    counts: dict = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped", "unassigned"), 0)
     counts["dropped"] = len(before.keys() - after.keys())
+    counts["unassigned"] = len(before.keys() & {u.id for u in unassigned if u.reason == "fleet_capacity"})
     for cid, (agv, _) in after.items():
         if cid not in before:
             counts["new"] += 1
@@ -203,7 +205,8 @@ def changes(request: PlanRequest, routes) -> dict | None:
         kept = longest_increasing_run(ranks)
         counts["kept"] += kept
         counts["reordered"] += len(ranks) - kept
-    counts["penalty"] = request.cost_model.change_penalty * (counts["moved"] + 0.5 * counts["reordered"])
+    counts["penalty"] = request.cost_model.change_penalty * (
+        counts["moved"] + counts["unassigned"] + 0.5 * counts["reordered"])
     return counts
 
 

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.aco.routes import make_data, plan_penalties
+from service.aco.route_search import ruin_recreate
+from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, plan_penalties, recount, set_routes
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
@@ -28,8 +29,8 @@ def _plan(planner: Planner, body: dict) -> dict:
 @settings(max_examples=40, deadline=None)
 @given(st.data())
 def test_the_searchs_change_cost_is_the_reports_count(data):
-    """Whatever the routes, a route's change cost in the kernels is the penalty times the
-    stops it took from another AGV plus half those out of its baseline order."""
+    """Whatever the routes, the change cost in the kernels is the penalty times the stops
+    taken from another AGV or left unserved, plus half those out of their baseline order."""
     k = data.draw(st.integers(1, 3))
     n = data.draw(st.integers(1, 9))
     m = n + 1  # place 0: every vehicle's terminal
@@ -39,13 +40,14 @@ def test_the_searchs_change_cost_is_the_reports_count(data):
         mine = [x for x in range(1, m) if base_v[x] == v]
         for rank, x in enumerate(data.draw(st.permutations(mine))):
             base_i[x] = rank
-    owner = data.draw(st.lists(st.integers(0, k - 1), min_size=n, max_size=n))
+    owner = data.draw(st.lists(st.integers(-1, k - 1), min_size=n, max_size=n))  # -1: unserved
     routes = [data.draw(st.permutations([x for x in range(1, m) if owner[x - 1] == v])) for v in range(k)]
     cost = np.ones((m, m))
     fd = make_data(cost, cost, np.zeros((m, 3)), np.r_[0.0, np.ones(n)], np.zeros(k, np.int32),
                    np.zeros(k, np.int32), np.full((k, 3), np.inf), np.full(k, np.inf),
                    base_vehicle=base_v, base_rank=base_i, change_penalty=3.0)
     moved = sum(1 for v, r in enumerate(routes) for x in r if base_v[x] >= 0 and base_v[x] != v)
+    moved += sum(1 for x in range(1, m) if owner[x - 1] < 0 and base_v[x] >= 0)
     reordered = sum(len(own) - longest_increasing_run(own)
                     for v, r in enumerate(routes) for own in [[int(base_i[x]) for x in r if base_v[x] == v]])
     assert plan_penalties(fd, routes) == pytest.approx(3.0 * (moved + 0.5 * reordered))
@@ -102,3 +104,34 @@ def test_with_a_change_penalty_a_new_order_goes_in_without_moving_the_others(pla
     check_plan(again, plan)
     c = plan["changes"]
     assert c["new"] == 1 and c["moved"] == 0 and c["reordered"] == 0 and c["dropped"] == 0
+
+
+def test_the_annealing_keeps_the_change_cost_it_would_recount():
+    """After a ruin-and-recreate chain from a baseline, with customers left unserved (too
+    little capacity), every route's kept cost and the unserved penalty equal a recount."""
+    rng = np.random.default_rng(7)
+    m, k = 31, 4
+    pts = rng.random((m, 2))
+    cost = np.abs(pts[:, None, :] - pts[None, :, :]).sum(2)
+    demand = np.zeros((m, 3))
+    demand[1:, 2] = 1.0
+    base_v = np.r_[-1, rng.integers(-1, k, m - 1)].astype(np.int32)
+    base_i = np.r_[0, rng.permutation(m - 1)].astype(np.int32)  # ranks need only be distinct per route
+    fd = make_data(cost, cost, demand, np.r_[0.0, np.ones(m - 1)], np.zeros(k, np.int32), np.zeros(k, np.int32),
+                   np.tile([np.inf, np.inf, 6.0], (k, 1)), np.full(k, np.inf),
+                   base_vehicle=base_v, base_rank=base_i, change_penalty=0.7)
+    initial = [[x for x in range(1, m) if base_v[x] == v][:6] for v in range(k)]
+    s, best, check = new_sol(fd), new_sol(fd), new_sol(fd)
+    set_routes(fd, s, initial)
+    copy_sol(s, best)
+    custs = np.arange(1, m, dtype=np.int32)
+    adj = custs[np.argsort(cost[:, custs], axis=1)].astype(np.int32)
+    ruin_recreate(fd, s, best, new_scratch(fd), adj, custs, 400, 2.0, 0.05, 5.0, 4, 0.01, 3)
+    for sol in (s, best):
+        copy_sol(sol, check)
+        recount(fd, check)
+        assert np.allclose(sol.rcost, check.rcost) and np.allclose(sol.obj, check.obj)
+        assert plan_cost(sol) == pytest.approx(plan_cost(check))
+        assert check.obj[1] > 0  # 30 customers, room for 24: some are left
+        assert plan_penalties(fd, get_routes(fd, sol)) == pytest.approx(plan_cost(sol) - sum(
+            check.cc[m + 2 * r + 1] for r in range(k)))
