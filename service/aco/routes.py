@@ -66,7 +66,7 @@ class FleetData(NamedTuple):
     soft: np.ndarray  # (1,) bool: some node has a soft window, so a route's cost holds its lateness
     base_v: np.ndarray  # (M,) int32 the vehicle a customer had in the baseline plan; -1: none (new)
     base_i: np.ndarray  # (M,) int32 ... and its rank on that vehicle's baseline route
-    chg_w: np.ndarray  # (1,) float64 change penalty: per customer on another vehicle, half per one reordered
+    chg_w: np.ndarray  # (1,) float64 change penalty: per customer on another vehicle or unserved, half per one reordered
 
 
 class Sol(NamedTuple):
@@ -83,7 +83,7 @@ class Sol(NamedTuple):
     ccr: np.ndarray  # (V,) the same arcs' cost backwards
     load: np.ndarray  # (K, 3)
     rdist: np.ndarray  # (K,)
-    rcost: np.ndarray  # (K,) sum of leg costs (and, with soft windows, of its lateness)
+    rcost: np.ndarray  # (K,) sum of leg costs (and its lateness with soft windows, its change penalty with a baseline)
     rlen: np.ndarray  # (K,) int32 customers on the route
     obj: np.ndarray  # (2,) unserved priority; the change penalty of the baseline's customers unserved
     ts: np.ndarray  # (V,) earliest service start at the node (timed problems)
@@ -134,7 +134,8 @@ def make_data(
     plan being executed (-1: none) and ``base_rank`` (M,) its rank on that route. A
     route's cost then holds ``change_penalty`` per customer it took from another vehicle
     and half of it per customer of its own it serves out of the baseline's order (those
-    outside a longest run kept in that order). Each vehicle is then a class of its own.
+    outside a longest run kept in that order); a baseline customer left unserved costs
+    it too (``Sol.obj[1]``, in :func:`plan_cost`). Each vehicle is then a class of its own.
 
     Transport orders: ``drop_of`` (M,) gives a pick's drop place (-1 for every other place).
     The pick and its drop are served by one vehicle, the pick first; the drop's ``demand``

@@ -200,9 +200,10 @@ class CostModel(_Strict):
     )
     change_penalty: NonNegative = Field(
         0.0, description="With a baseline: cost per cargo stop the plan moves to another AGV than the "
-        "baseline's, and half of it per stop it serves out of the baseline's order on the same AGV (the "
-        "response's changes: moved, reordered). The search weighs it against the plan's cost; reported in "
-        "changes.penalty, not in the routes' costs. 0: no stop is held to the baseline"
+        "baseline's or leaves unassigned for other cargo, and half of it per stop it serves out of the "
+        "baseline's order on the same AGV (the response's changes: moved, unassigned, reordered). The search "
+        "weighs it against the plan's cost, never against serving one more cargo; reported in changes.penalty, "
+        "not in the routes' costs. 0: no stop is held to the baseline"
     )
 
 
@@ -428,7 +429,7 @@ class KeptPlan(BaseModel):
 class Changes(BaseModel):
     """The plan against the request's baseline, per cargo stop."""
 
-    kept: int = Field(description="On the same AGV, in the same order among the stops both plans give it")
+    kept: int = Field(description="On the same AGV, in a longest run of its stops kept in the baseline's order")
     moved: int = Field(description="On another AGV")
     reordered: int = Field(description="On the same AGV, outside a longest run of its stops kept in the "
                            "baseline's order: the fewest stops that, moved, give the new order")
