@@ -39,7 +39,7 @@ from service.domain.schemas import Agv, EdgePosition, ModelRef, PlanRequest, Pla
 from service.planning import fleet
 from service.planning.estimate import Estimate, estimate
 from service.planning.report import PlannedRoute, report
-from service.planning.underway import changes, check_baseline, underway, warm_start
+from service.planning.underway import changes, check_baseline, keep_agvs, underway, warm_start
 
 log = logging.getLogger("service.planner")
 
@@ -328,7 +328,7 @@ class Planner:
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
-        plans = warm_start(request, data, moving)  # the baseline, where there is one
+        plans = initial = warm_start(request, data, moving)  # the baseline, where there is one
         by_iterations = o.time_limit_ms is None and o.iterations is not None  # the same plan on any machine
         phase_clock = _first_cooling(stop, schedule)
         for phase, until in enumerate(bounds):
@@ -344,7 +344,7 @@ class Planner:
                                  observer=observe if heard is not None else None, initial=plans,
                                  timed_chain=not by_iterations)
             done += result.iterations
-            plans = result.routes
+            plans = keep_agvs(data, result.routes, initial)
             if prices is not None:
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 # Re-routing keeps every service start that was on time on time, and a late route's

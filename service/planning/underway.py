@@ -18,6 +18,7 @@ import bisect
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from service.domain.errors import InvalidRequest
 from service.domain.problem import Problem
@@ -181,6 +182,30 @@ def warm_start(request: PlanRequest, data, moving: Underway) -> list[list[int]] 
             used.add(x)
         # A pick whose drop was not kept leaves with it (the search re-checks the route).
         out.append([x for x in stops if data.dlv[x] < 0 or int(data.dlv[x]) in used])
+    return out
+
+
+def keep_agvs(data, plans: list[list[int]], baseline: list[list[int]] | None) -> list[list[int]]:
+    """The routes of interchangeable AGVs (one vehicle class, the same load at the start,
+    no order on board) each given to the one whose ``baseline`` route (places per
+    vehicle) it shares most stops with. The plan's cost is the same; without it a re-plan
+    of a fleet of alike AGVs and no change penalty renamed its routes at random (100 of
+    100 stops 'moved' for one new order)."""
+    if baseline is None:
+        return plans
+    pinned = set(data.pin[data.pin >= 0].tolist())
+    groups: dict = {}
+    for r in range(len(plans)):
+        if r not in pinned:
+            groups.setdefault((int(data.v_class[r]), tuple(data.v_load0[r])), []).append(r)
+    out = list(plans)
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        overlap = np.array([[len(set(plans[i]) & set(baseline[j])) for j in members] for i in members])
+        rows, cols = linear_sum_assignment(overlap, maximize=True)
+        for i, j in zip(rows, cols):
+            out[members[j]] = plans[members[i]]
     return out
 
 

@@ -135,3 +135,16 @@ def test_the_annealing_keeps_the_change_cost_it_would_recount():
         assert check.obj[1] > 0  # 30 customers, room for 24: some are left
         assert plan_penalties(fd, get_routes(fd, sol)) == pytest.approx(plan_cost(sol) - sum(
             check.cc[m + 2 * r + 1] for r in range(k)))
+
+
+def test_a_replan_of_alike_agvs_keeps_each_route_on_its_agv(planner):
+    """Without a change penalty the search may hand a route to any AGV alike; the answer
+    gives each to the AGV whose baseline it shares most with, at the same cost."""
+    body = fleet_request(40, 4, seed=6, levels=2, aisles=4, slots=8, solver={"iterations": 3, "seed": 1})
+    first = _plan(planner, body)
+    baseline = {"routes": [{"agv": r["agv"], "stops": r["stops"]} for r in first["routes"]]}
+    again = {**body, "cargo": [*body["cargo"], {**body["cargo"][0], "id": "rush"}], "baseline": baseline,
+             "solver": {"iterations": 3, "seed": 2}}
+    plan = _plan(planner, again)
+    check_plan(again, plan)
+    assert plan["changes"]["moved"] <= 0.25 * plan["changes"]["kept"]
