@@ -211,8 +211,10 @@ def run(sc: Scenario, seed: int, modes: list[str], compare_every: int, planner: 
     """Each mode's shift (``stable`` once per penalty, default the scenario's)."""
     warehouse, orders, broken = scenario_requests(sc, seed)
     horizon = sc.hours * 3600.0
-    # Compile the kernels first (the service does so before it reports ready).
-    planner.plan(PlanRequest.model_validate(Shift(sc, warehouse, orders, "scratch", planner).request(0.0, 0)[0]))
+    # Compile the kernels first, as the service does before it reports ready: a plan
+    # bounded by iterations, since one past its time limit skips the annealing's kernels.
+    first = Shift(sc, warehouse, orders, "scratch", planner).request(0.0, 0)[0]
+    planner.plan(PlanRequest.model_validate({**first, "solver": {"iterations": 2, "seed": 0}}))
     out: dict = {}
     runs = [(m, p) for m in modes for p in ((penalties or (sc.change_penalty,)) if m == "stable" else (0.0,))]
     for mode, penalty in runs:
