@@ -179,9 +179,12 @@ class Shift:
                 body["cost_model"]["change_penalty"] = self.penalty
         return body, published
 
-    def replan(self, t: float, seed: int) -> tuple[dict, dict]:
+    def replan(self, t: float, seed: int) -> tuple[dict, dict | None]:
+        """The plan of the state at t, put in force (None: nothing open, nothing to plan)."""
         self.drive(t)
         body, published = self.request(t, seed)
+        if not body["cargo"]:  # every AGV empty and nothing open: the routes in force drive on
+            return body, None
         start = time.perf_counter()
         plan = self.planner.plan(PlanRequest.model_validate(body)).model_dump(mode="json", by_alias=True)
         self.latency.append(time.perf_counter() - start)
@@ -227,6 +230,8 @@ def run(sc: Scenario, seed: int, modes: list[str], compare_every: int, planner: 
             if k is not None:
                 shift.break_down(t, k)
             body, plan = shift.replan(t, seed=i)
+            if plan is None:
+                continue
             open_counts.append(len(body["cargo"]))
             loaded = len(body["cargo"]) >= 0.8 * sc.backlog  # the backlog's re-plans
             if mode == "warm" and compare_every and "baseline" in body and (

@@ -48,3 +48,10 @@ def test_the_table_runs(planner):
     out = run(dataclasses.replace(SMALL, hours=0.02, reference_ms=100), 2, ["warm", "stable"], 1, planner, (5.0,))
     assert set(out) == {"warm", "stable 5"}
     assert out["warm"]["replans"] == 3 + SMALL.breakdowns and len(out["warm"]["vs_5s"]) > 0
+
+
+def test_a_state_with_nothing_open_is_not_planned(planner):
+    warehouse, orders, _ = scenario_requests(SMALL, 1)
+    shift = Shift(SMALL, warehouse, [], "warm", planner)
+    body, plan = shift.replan(0.0, seed=0)
+    assert body["cargo"] == [] and plan is None and shift.plans == 0
