@@ -310,10 +310,7 @@ def clear(d, s):  # pragma: no cover - compiled
     s.succ[:] = -1
     s.pred[:] = -1
     s.obj[0] = d.priority.sum()
-    s.obj[1] = 0.0
-    if d.chg_w[0] > 0:
-        for x in range(m):
-            s.obj[1] += dropped_at(d, x)
+    s.obj[1] = unserved_changes(d, s)
     for r in range(k):
         a = m + 2 * r
         s.succ[a] = a + 1
@@ -414,6 +411,17 @@ def route_changes(d, s, r):  # pragma: no cover
                 run += 1
         x = s.succ[x]
     return d.chg_w[0] * (moved + 0.5 * (own - run))
+
+
+@kernel
+def unserved_changes(d, s):  # pragma: no cover
+    """Change penalty of the baseline's customers that ``s`` leaves unserved (``Sol.obj[1]``)."""
+    total = 0.0
+    if d.chg_w[0] > 0:
+        for x in range(d.cost.shape[0]):
+            if s.route[x] < 0:
+                total += dropped_at(d, x)
+    return total
 
 
 @inline
@@ -623,11 +631,7 @@ def recount(d, s):  # pragma: no cover
         if d.priority[x] > 0 and s.route[x] < 0:
             unserved += d.priority[x]
     s.obj[0] = unserved
-    s.obj[1] = 0.0
-    if d.chg_w[0] > 0:
-        for x in range(m):
-            if s.route[x] < 0:
-                s.obj[1] += dropped_at(d, x)
+    s.obj[1] = unserved_changes(d, s)
     for r in range(d.v_cap.shape[0]):
         refresh(d, s, r)
 

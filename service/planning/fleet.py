@@ -36,7 +36,7 @@ from service.domain.schemas import EdgePosition, PlanRequest, Unassigned
 from service.domain.errors import InvalidRequest
 from service.planning import timing
 from service.planning.report import PlannedRoute, place_attributes
-from service.planning.underway import Underway, fixed_load, prefix_distance
+from service.planning.underway import Underway, first_stops, fixed_load, prefix_distance
 
 _EPS = 1e-9
 _MAX_LEG_TIME = 1e12  # as the schema bounds windows: a route's sums of times stay exact
@@ -142,14 +142,12 @@ def _baseline_places(request: PlanRequest, n_places: int) -> dict:
         return {}
     assert request.agvs is not None
     vehicle = {a.id: k for k, a in enumerate(request.agvs)}
-    place = {c.id: k for k, c in enumerate(request.cargo, start=1)}
+    ranks = first_stops(request.baseline.routes)
     base_v = np.full(n_places, -1, np.int32)
     base_i = np.zeros(n_places, np.int32)
-    for route in request.baseline.routes:
-        for rank, cid in enumerate(dict.fromkeys(route.stops)):
-            x = place.get(cid)
-            if x is not None and base_v[x] < 0:
-                base_v[x], base_i[x] = vehicle[route.agv], rank
+    for x, c in enumerate(request.cargo, start=1):
+        if c.id in ranks:
+            base_v[x], base_i[x] = vehicle[ranks[c.id][0]], ranks[c.id][1]
     return {"base_vehicle": base_v, "base_rank": base_i, "change_penalty": request.cost_model.change_penalty}
 
 

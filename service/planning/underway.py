@@ -194,6 +194,7 @@ def keep_agvs(data, plans: list[list[int]], baseline: list[list[int]] | None) ->
     if baseline is None:
         return plans
     pinned = set(data.pin[data.pin >= 0].tolist())
+    mine, before = [set(p) for p in plans], [set(p) for p in baseline]
     groups: dict = {}
     for r in range(len(plans)):
         if r not in pinned:
@@ -202,7 +203,7 @@ def keep_agvs(data, plans: list[list[int]], baseline: list[list[int]] | None) ->
     for members in groups.values():
         if len(members) < 2:
             continue
-        overlap = np.array([[len(set(plans[i]) & set(baseline[j])) for j in members] for i in members])
+        overlap = np.array([[len(mine[i] & before[j]) for j in members] for i in members])
         rows, cols = linear_sum_assignment(overlap, maximize=True)
         for i, j in zip(rows, cols):
             out[members[j]] = plans[members[i]]
@@ -215,8 +216,8 @@ def changes(request: PlanRequest, routes, unassigned=()) -> dict | None:
     transport order counts once, at its pick."""
     if request.baseline is None:
         return None
-    before = _first_stops(request.baseline.routes)
-    after = _first_stops(routes)
+    before = first_stops(request.baseline.routes)
+    after = first_stops(routes)
     counts: dict = dict.fromkeys(("kept", "moved", "reordered", "new", "dropped", "unassigned"), 0)
     counts["dropped"] = len(before.keys() - after.keys())
     counts["unassigned"] = len(before.keys() & {u.id for u in unassigned if u.reason == "fleet_capacity"})
@@ -235,8 +236,8 @@ def changes(request: PlanRequest, routes, unassigned=()) -> dict | None:
     return counts
 
 
-def _first_stops(routes) -> dict:
-    """Each cargo id's (agv, rank on its route), at its first stop."""
+def first_stops(routes) -> dict:
+    """Each cargo id's (agv, rank on its route), at its first stop (a transport order's pick)."""
     out: dict = {}
     for r in routes:
         for i, cid in enumerate(dict.fromkeys(r.stops)):
