@@ -1,4 +1,5 @@
-"""Heuristic inference latency of the shipped model: features + network, per size.
+"""Heuristic inference latency of the shipped model: features, the network through
+TorchScript and through the lean runtime, and the heuristic as the planner gets it.
 
     python -m bench.inference
 """
@@ -14,7 +15,16 @@ from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import tsp_coords, tsp_request, warehouse_request
 from service.model import features as feats
-from service.store import ModelStore
+from service.store import ModelStore, scripted_forward
+
+
+def _best_ms(fn, runs: int = 15) -> float:
+    best = float("inf")
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
 
 
 def main() -> None:
@@ -24,31 +34,29 @@ def main() -> None:
     model = store.default()
     if model is None:
         raise SystemExit("no model in the store")
-    print(f"model {model.ref.name}/{model.ref.version}, torch threads {torch.get_num_threads()}")
-    print("| instance | stops | candidate legs | features (ms) | network (ms) | total heuristic (ms) |")
-    print("|---|---|---|---|---|---|")
+    scripted = scripted_forward(model.module)
+    print(f"model {model.ref.name}/{model.ref.version} (serving runtime: {model.runtime}), "
+          f"torch threads {torch.get_num_threads()}; best of 15 runs, ms")
+    print("| instance | stops | candidate legs | features | network, TorchScript | network, lean | "
+          "heuristic as served |")
+    print("|---|---|---|---|---|---|---|")
     cases = [
-        ("warehouse 500 cargo", warehouse_request(500, 3, levels=4, aisles=20, slots=40)),
+        ("warehouse 100 cargo", warehouse_request(100, 3, levels=4, aisles=16, slots=30)),
         ("warehouse 200 cargo", warehouse_request(200, 3, levels=4, aisles=16, slots=30)),
+        ("warehouse 500 cargo", warehouse_request(500, 3, levels=4, aisles=20, slots=40)),
+        ("TSP100", tsp_request(tsp_coords(100, 3))),
         ("TSP500", tsp_request(tsp_coords(500, 3))),
         ("TSP1000", tsp_request(tsp_coords(1000, 3))),
     ]
+    k = model.manifest.features.k
     for label, body in cases:
         p = build_problem(PlanRequest.model_validate(body))
-        k = model.manifest.features.k
-        best_f = best_n = best_t = float("inf")
-        for _ in range(7):
-            t0 = time.perf_counter()
-            f = feats.build(p, k)
-            t1 = time.perf_counter()
-            with torch.inference_mode():
-                model.module(torch.from_numpy(f.nodes), torch.from_numpy(f.edge_index),
-                             torch.from_numpy(f.edges), torch.from_numpy(f.dynamic))
-            t2 = time.perf_counter()
-            model.heuristic(p)
-            t3 = time.perf_counter()
-            best_f, best_n, best_t = min(best_f, t1 - t0), min(best_n, t2 - t1), min(best_t, t3 - t2)
-        print(f"| {label} | {p.n} | {f.edge_index.shape[1]} | {1e3 * best_f:.1f} | {1e3 * best_n:.1f} | {1e3 * best_t:.1f} |")
+        f = feats.build(p, k)
+        inputs = (f.nodes, f.edge_index, f.edges, f.dynamic)
+        lean_ms = _best_ms(lambda x=inputs: model.forward(*x)) if model.runtime == "lean" else float("nan")
+        print(f"| {label} | {p.n} | {f.edge_index.shape[1]} | {_best_ms(lambda q=p: feats.build(q, k)):.2f} "
+              f"| {_best_ms(lambda x=inputs: scripted(*x)):.2f} | {lean_ms:.2f} "
+              f"| {_best_ms(lambda q=p: model.heuristic(q)):.2f} |")
 
 
 if __name__ == "__main__":

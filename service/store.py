@@ -26,7 +26,7 @@ from service.domain.errors import InvalidRequest, ModelUnavailable
 from service.domain.problem import Problem
 from service.domain.schemas import ModelRef
 from service.model import features as feats
-from service.model import torchscript
+from service.model import lean, torchscript
 
 log = logging.getLogger("service.store")
 
@@ -87,6 +87,8 @@ class LoadedModel:
     ref: ModelRef
     manifest: Manifest
     module: torch.jit.ScriptModule
+    forward: lean.Forward  # the module's forward on numpy features, through ``runtime``
+    runtime: str  # "lean" (service.model.lean, checked against the module) or "torchscript"
 
     @property
     def beta(self) -> float:
@@ -96,12 +98,34 @@ class LoadedModel:
     def heuristic(self, problem: Problem) -> np.ndarray:
         """(n, n) heuristic: the network's value per candidate leg, ~0 elsewhere."""
         f = feats.build(problem, self.manifest.features.k)
+        out = self.forward(f.nodes, f.edge_index, f.edges, f.dynamic)
+        return feats.to_matrix(problem.cost, f.edge_index, out.astype(np.float64))
+
+
+def scripted_forward(module: torch.jit.ScriptModule) -> lean.Forward:
+    def forward(nodes: np.ndarray, edge_index: np.ndarray, edges: np.ndarray, dynamic: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            out = self.module(
-                torch.from_numpy(f.nodes), torch.from_numpy(f.edge_index),
-                torch.from_numpy(f.edges), torch.from_numpy(f.dynamic),
-            )
-        return feats.to_matrix(problem.cost, f.edge_index, out.numpy().astype(np.float64))
+            return module(torch.from_numpy(nodes), torch.from_numpy(edge_index), torch.from_numpy(edges),
+                          torch.from_numpy(dynamic)).numpy()
+    return forward
+
+
+def serving_forward(module: torch.jit.ScriptModule, k: int, label: str) -> tuple[lean.Forward, str]:
+    """The lean runtime of a module's weights where it computes what the module does (on
+    :func:`service.model.lean.probe` inputs, within ``lean.AGREEMENT``), else the module
+    itself: a network the lean runtime does not know is served as TorchScript, slower."""
+    scripted = scripted_forward(module)
+    try:
+        net = lean.LeanNet({key: t.numpy() for key, t in module.state_dict().items()})
+        gap = lean.disagreement(net, scripted, k)
+    except lean.UNKNOWN_NETWORK as exc:
+        log.warning("model %s: serving TorchScript, the lean runtime cannot run it (%s)", label,
+                    str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        return scripted, "torchscript"
+    if not gap <= lean.AGREEMENT:
+        log.warning("model %s: serving TorchScript, the lean runtime differs by %.2g on the probe", label, gap)
+        return scripted, "torchscript"
+    return net, "lean"
 
 
 class RefusedModel(BaseModel):
@@ -140,7 +164,8 @@ def _load_version(root: Path, folder: Path, name: str, version: int) -> LoadedMo
         module = torchscript.load(io.BytesIO(data))
     except Exception as exc:  # a corrupt file: torch raises many kinds
         raise ValueError(f"torch.jit.load failed: {exc}".splitlines()[0]) from exc
-    return LoadedModel(ModelRef(name=name, version=version, sha256=digest), manifest, module)
+    forward, runtime = serving_forward(module, manifest.features.k, f"{name}/{version}")
+    return LoadedModel(ModelRef(name=name, version=version, sha256=digest), manifest, module, forward, runtime)
 
 
 def _version_folders(root: Path) -> tuple[list[tuple[str, int, Path]], list[RefusedModel]]:
@@ -183,7 +208,7 @@ class ModelStore:
                         models[(name, version)] = old  # unchanged: keep the loaded module
                         continue
                     models[(name, version)] = _load_version(self.root, folder, name, version)
-                    log.info("loaded model %s/%d", name, version)
+                    log.info("loaded model %s/%d (runtime %s)", name, version, models[(name, version)].runtime)
                 except (ValueError, OSError) as exc:
                     log.error("refusing model %s/%d: %s", name, version, exc)
                     refused.append(RefusedModel(path=str(folder), reason=str(exc)))
@@ -268,7 +293,7 @@ class ModelStore:
             versions = [
                 {"version": v, "state": "loaded", "sha256": m.ref.sha256, "created": m.manifest.created,
                  "default": default is not None and m is default, "promoted": m.manifest.promoted,
-                 "why": self.why(m)}
+                 "why": self.why(m), "runtime": m.runtime}
                 for (n, v), m in sorted(models.items()) if n == name
             ]
             refused = [r.model_dump() for r in self._refused if Path(r.path).parent.name == name]
