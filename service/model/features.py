@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from service.aco.colony import candidate_lists
@@ -50,6 +51,47 @@ def _by_mean(v: np.ndarray) -> np.ndarray:
     return v / m if m > 0 else np.zeros_like(v)
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _leg_features(cost: np.ndarray, distance: np.ndarray, congestion: np.ndarray,
+                  cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """EDGE_FEATURES per candidate leg i -> cand[i, m] and DYNAMIC_FEATURES per stop, in
+    two passes (the means first). Costs are scaled by the mean candidate-leg cost,
+    distances by the mean candidate-leg distance (either 1 where that mean is 0); a leg of
+    cost 0 has the row's best relative heuristic (1) and no congestion share."""
+    n, k = cand.shape
+    cost_sum, dist_sum = 0.0, 0.0
+    for i in range(n):
+        for m in range(k):
+            cost_sum += cost[i, cand[i, m]]
+            dist_sum += distance[i, cand[i, m]]
+    scale = cost_sum / (n * k) if cost_sum > 0 else 1.0
+    dist_scale = dist_sum / (n * k) if dist_sum > 0 else 1.0
+    edges = np.empty((n * k, 5), np.float32)
+    dynamic = np.empty((n, 3), np.float32)
+    for i in range(n):
+        row_min = np.inf
+        for m in range(k):
+            row_min = min(row_min, cost[i, cand[i, m]])
+        share_sum, share_max, con_sum = 0.0, -np.inf, 0.0
+        for m in range(k):
+            j = cand[i, m]
+            c, con = cost[i, j], congestion[i, j]
+            share = con / c if c > 0 else 0.0
+            e = i * k + m
+            edges[e, 0] = distance[i, j] / dist_scale
+            edges[e, 1] = con / scale
+            edges[e, 2] = (c - con) / scale  # handling, on the candidate legs only
+            edges[e, 3] = c / scale
+            edges[e, 4] = row_min / c if c > 0 else 1.0
+            share_sum += share
+            share_max = max(share_max, share)
+            con_sum += con / scale
+        dynamic[i, 0] = share_sum / k
+        dynamic[i, 1] = share_max
+        dynamic[i, 2] = con_sum / k
+    return edges, dynamic
+
+
 def build(problem: Problem, k: int) -> Features:
     """Features of a problem with a k-nearest candidate graph by leg cost."""
     n = problem.n
@@ -66,43 +108,41 @@ def build(problem: Problem, k: int) -> Features:
     kk = cand.shape[1]
     src = np.repeat(np.arange(n), kk)
     dst = cand.reshape(-1).astype(np.int64)
-    cost = problem.cost[src, dst]
-    scale = float(cost.mean()) or 1.0
-    row_min = cost.reshape(n, kk).min(axis=1).repeat(kk)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel_h = np.where(cost > 0, row_min / cost, 1.0)
-        share = np.where(cost > 0, problem.congestion[src, dst] / cost, 0.0)
-    edges = np.column_stack(
-        [
-            problem.distance[src, dst] / (float(problem.distance[src, dst].mean()) or 1.0),
-            problem.congestion[src, dst] / scale,
-            (cost - problem.congestion[src, dst]) / scale,  # handling, on the candidate legs only
-            cost / scale,
-            rel_h,
-        ]
-    )
-    share = share.reshape(n, kk)
-    con = (problem.congestion[src, dst] / scale).reshape(n, kk)
-    dynamic = np.column_stack([share.mean(axis=1), share.max(axis=1), con.mean(axis=1)])
+    edges, dynamic = _leg_features(problem.cost, problem.distance, problem.congestion, cand)
     return Features(
         nodes=nodes.astype(np.float32),
         edge_index=np.stack([src, dst]).astype(np.int64),
-        edges=edges.astype(np.float32),
-        dynamic=dynamic.astype(np.float32),
+        edges=edges,
+        dynamic=dynamic,
     )
 
 
 OFF_CANDIDATE = 1e-4  # heuristic scale of legs outside the candidate graph
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _off_candidate(cost: np.ndarray) -> np.ndarray:
+    flat_cost = cost.ravel()
+    least = np.inf  # the least positive cost: 1 / least is the largest finite 1 / c, rounding being monotone
+    for c in flat_cost:
+        if c > 0.0:
+            least = min(least, c)
+    top = 1.0 / least if least < np.inf else 1.0
+    out = np.empty(cost.shape)
+    flat = out.ravel()
+    for i in range(flat.size):
+        c = flat_cost[i]
+        h = min((1.0 / c) / top, 1.0)
+        flat[i] = OFF_CANDIDATE * (h if c > 0.0 else 1.0) + 1e-12
+    return out
+
+
 def off_candidate(cost: np.ndarray) -> np.ndarray:
     """(n, n) heuristic of the legs the network does not score: near zero, but ranked
-    by the expert heuristic, so an ant whose candidates are all visited still prefers
-    a near stop to a far one (in training and in the service alike)."""
-    h = expert_heuristic(cost)
-    finite = h[np.isfinite(h)]
-    top = finite.max() if finite.size else 1.0
-    return OFF_CANDIDATE * np.minimum(np.where(np.isfinite(h), h / top, 1.0), 1.0) + 1e-12
+    by the expert heuristic (Eq. 7, scaled to the largest finite value), so an ant whose
+    candidates are all visited still prefers a near stop to a far one (in training and
+    in the service alike). Zero-cost legs, whose expert heuristic is infinite, rank top."""
+    return _off_candidate(np.ascontiguousarray(cost, dtype=np.float64))
 
 
 def to_matrix(cost: np.ndarray, edge_index: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -77,6 +77,16 @@ def test_off_candidate_legs_are_near_zero(problem):
     assert (eta[mask] == 0.5).all() and eta[~mask].max() <= 1.01 * feats.OFF_CANDIDATE
 
 
+def test_off_candidate_legs_rank_by_the_expert_heuristic():
+    """OFF_CANDIDATE x (1 / c) / max finite (1 / c), capped at 1; zero-cost legs top."""
+    rng = np.random.default_rng(3)
+    cost = np.where(rng.random((40, 40)) < 0.1, 0.0, rng.random((40, 40)) * 7)
+    with np.errstate(divide="ignore"):
+        h = 1.0 / cost
+    want = feats.OFF_CANDIDATE * np.where(np.isfinite(h), np.minimum(h / h[np.isfinite(h)].max(), 1.0), 1.0) + 1e-12
+    np.testing.assert_array_equal(feats.off_candidate(cost), want)
+
+
 def test_sampled_tours_are_permutations_with_finite_log_probs(problem):
     s = to_sample(problem, 8)
     eta = heuristic(tiny_net(), s)
@@ -117,3 +127,21 @@ def test_eq23_gradient_vanishes_on_long_tours():
     logp.grad = None
     carl_loss(costs, logp).backward()
     assert float(logp.grad.abs().max()) > 1e-3
+
+
+def test_leg_features_are_the_definitions(problem):
+    """The compiled pass gives, to the bit, the features as their definitions read."""
+    k = 8
+    f = feats.build(problem, k)
+    src, dst = f.edge_index
+    cost, con, dist = problem.cost[src, dst], problem.congestion[src, dst], problem.distance[src, dst]
+    scale = cost.mean()
+    row_min = cost.reshape(-1, k).min(axis=1).repeat(k)
+    share = (con / cost).reshape(-1, k)
+    want_edges = np.column_stack([dist / dist.mean(), con / scale, (cost - con) / scale, cost / scale,
+                                  row_min / cost]).astype(np.float32)
+    want_dynamic = np.column_stack([share.mean(axis=1), share.max(axis=1),
+                                    (con / scale).reshape(-1, k).mean(axis=1)]).astype(np.float32)
+    assert (cost > 0).all()
+    np.testing.assert_allclose(f.edges, want_edges, rtol=1e-6)
+    np.testing.assert_allclose(f.dynamic, want_dynamic, rtol=1e-6, atol=1e-7)
