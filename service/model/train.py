@@ -70,6 +70,7 @@ class TrainConfig:
     version: int = 1
     export: bool = True
     promote: bool = False  # serve by default even if it validates worse than the default
+    teacher: int = 0  # a store version to distil (its log-heuristic per leg) instead of the loss
 
 
 @dataclass
@@ -113,6 +114,26 @@ def to_sample(problem: Problem, k: int, with_ls: bool = False) -> Sample:
         cost=torch.from_numpy(problem.cost).float(),
         base=torch.from_numpy(feats.off_candidate(problem.cost)).float(),
     )
+
+
+def distil_loss(student: torch.Tensor, teacher: torch.Tensor) -> torch.Tensor:
+    """Mean squared difference of log-heuristics per candidate leg: the colony reads eta
+    through its powers (Eq. 2), so the ratios between legs are what a student must keep."""
+    floor = feats.OFF_CANDIDATE
+    return ((student.clamp_min(floor).log() - teacher.clamp_min(floor).log()) ** 2).mean()
+
+
+def _teacher_outputs(cfg: TrainConfig, store: Path, pool: list[Sample]) -> list[torch.Tensor]:
+    """The teacher version's heuristic on every training instance."""
+    from service.store import ModelStore
+
+    teachers = ModelStore(store, cfg.name)
+    teachers.reload()
+    teacher = teachers.get(cfg.teacher)
+    if teacher.manifest.features.k != cfg.k:
+        raise SystemExit(f"--k {cfg.k} differs from the teacher's {teacher.manifest.features.k}")
+    with torch.inference_mode():
+        return [teacher.module(s.nodes, s.edge_index, s.edges, s.dynamic).clone() for s in pool]
 
 
 def heuristic(model: torch.nn.Module, s: Sample) -> torch.Tensor:
@@ -273,6 +294,9 @@ def train(cfg: TrainConfig) -> dict:
     val = validation_set(10_000 + cfg.seed)
     val_expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in val]
 
+    store = Path(cfg.store) if cfg.store else get_settings().model_store
+    targets = _teacher_outputs(cfg, store, pool) if cfg.teacher else None
+
     f = feats.build(pool[0].problem, cfg.k)
     model = NahacoNet(f.nodes.shape[1], f.edges.shape[1], f.dynamic.shape[1], cfg.width, cfg.layers)
     if cfg.init:
@@ -284,7 +308,7 @@ def train(cfg: TrainConfig) -> dict:
     val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
     torch.save(model.state_dict(), run / "best.pt")
     deadline = time.monotonic() + 60.0 * cfg.minutes
-    bar = tqdm(range(1, cfg.steps + 1), desc=f"train[{cfg.loss}]", unit="step")
+    bar = tqdm(range(1, cfg.steps + 1), desc=f"train[{'distil' if cfg.teacher else cfg.loss}]", unit="step")
     for step in bar:
         if time.monotonic() > deadline:
             break
@@ -292,6 +316,12 @@ def train(cfg: TrainConfig) -> dict:
         losses, ratios = [], []
         for idx in rng.choice(len(pool), size=cfg.batch, replace=False):
             s = pool[idx]
+            if targets is not None:
+                loss = distil_loss(model(s.nodes, s.edge_index, s.edges, s.dynamic), targets[idx]) / cfg.batch
+                loss.backward()
+                losses.append(float(loss.detach()) * cfg.batch)
+                ratios.append(float("nan"))
+                continue
             tours, logp = sample_tours(heuristic(model, s), cfg.ants, cfg.beta, gen)
             costs = tour_costs(tours, s.cost)
             if s.ls is not None:  # what each start becomes after the colony's local search
@@ -330,7 +360,6 @@ def train(cfg: TrainConfig) -> dict:
     }
     (run / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if cfg.export:
-        store = Path(cfg.store) if cfg.store else get_settings().model_store
         base_version, base_gap = _baseline(store, cfg, val, val_expert)
         decision = promotion(best["val_gap_vs_expert"], base_version, base_gap, cfg.promote)
         folder = export(model, cfg, metrics, store, decision)
