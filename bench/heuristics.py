@@ -8,8 +8,9 @@ Held-out instances (seeds no training run uses). Every instance is planned with 
 heuristic under every colony seed, in these regimes:
 
 - local search off: the same iteration budget and ant count for both;
-- local search on: a fraction of LKH-3's wall time on that instance (``--fractions``),
-  the clock started before the heuristic is computed, so inference counts.
+- local search on: a fraction of LKH-3's wall time on that instance (``--fractions``)
+  or a fixed wall budget (``--budgets-ms``), the clock started before the heuristic is
+  computed, so inference counts.
 
 Gaps are vs LKH-3 on the same matrix. With local search on, one run's gap moves by
 0.04 points on average from colony seed to colony seed (up to a quarter of a point),
@@ -68,7 +69,9 @@ def plan_instance(p: Problem, t_ref: float, heuristics: dict[str, Heuristic], re
                     params = ColonyParams(local_search=False, n_ants=args.ants, beta=beta)
                     cost = solve(p.cost, make_eta(p), params, MaxIterations(args.iterations), seed=seed).cost
                 else:
-                    clock = MaxRuntime(float(regime.removeprefix("LS@")) * t_ref)
+                    budget = regime.removeprefix("LS@")
+                    seconds = float(budget.removesuffix("ms")) / 1e3 if budget.endswith("ms") else float(budget) * t_ref
+                    clock = MaxRuntime(seconds)
                     cost = solve(p.cost, make_eta(p), ColonyParams(beta=beta), clock, seed=seed).cost
                 out[heur, regime].append(cost)
     return out
@@ -83,7 +86,8 @@ def collect(args: argparse.Namespace) -> Gaps:
     print(f"model {model.ref.name}/{model.ref.version} ({model.ref.sha256[:12]}), beta {model.beta}")
     heuristics: dict[str, Heuristic] = {"expert": (lambda p: expert_heuristic(p.cost), ColonyParams.beta),
                                         "neural": (model.heuristic, model.beta)}
-    regimes = ["no-LS"] + [f"LS@{f:g}" for f in args.fractions]
+    regimes = (["no-LS"] if args.iterations > 0 else []) + [f"LS@{f:g}" for f in args.fractions] \
+        + [f"LS@{ms:g}ms" for ms in args.budgets_ms]
     warm_up(heuristics)
     gaps: Gaps = {}
     for block in args.seed:
@@ -161,10 +165,12 @@ def main() -> None:
     ap.add_argument("--sets", nargs="+", default=["wh100", "wh200", "wh500", "tsp200", "tsp500"])
     ap.add_argument("--instances", type=int, default=8)
     ap.add_argument("--seeds", type=int, default=3, help="colony seeds per instance and heuristic")
-    ap.add_argument("--iterations", type=int, default=100, help="no-LS budget")
+    ap.add_argument("--iterations", type=int, default=100, help="no-LS budget (0: no no-LS runs)")
     ap.add_argument("--ants", type=int, default=32, help="no-LS ants")
-    ap.add_argument("--fractions", type=float, nargs="+", default=[0.2, 1.0],
+    ap.add_argument("--fractions", type=float, nargs="*", default=[0.2, 1.0],
                     help="LS budgets as fractions of LKH-3's time")
+    ap.add_argument("--budgets-ms", type=float, nargs="*", default=[],
+                    help="LS budgets in milliseconds of wall time (real-time requests)")
     ap.add_argument("--seed", type=int, nargs="+", default=[5000],
                     help="first instance seed of each block of instances (several: pooled)")
     ap.add_argument("--csv", type=Path, help="write every run's gap here")
