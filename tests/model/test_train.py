@@ -51,3 +51,22 @@ def test_a_new_version_is_measured_against_the_default_on_the_same_held_out_set(
     assert forced["promotion"]["promoted"] and forced["promotion"]["forced"]
     store.reload()
     assert store.default().ref.version == 3
+
+
+def test_distilling_a_version_trains_a_student_that_follows_its_teacher(tmp_path):
+    """--teacher: the student's log-heuristic approaches the teacher's; it is exported and
+    measured for promotion like any version."""
+    import csv
+
+    common = dict(minutes=5, pool=3, batch=2, ants=4, k=8, min_size=15, max_size=25, val_iterations=2,
+                  store=str(tmp_path / "store"))
+    train(TrainConfig(**common, steps=2, val_every=2, width=8, layers=2, run_dir=str(tmp_path / "t"), version=1))
+    metrics = train(TrainConfig(**common, steps=60, val_every=30, width=8, layers=1, lr=3e-3, teacher=1,
+                                run_dir=str(tmp_path / "s"), version=2))
+    with (tmp_path / "s" / "train.csv").open() as f:
+        losses = [float(r["loss"]) for r in csv.DictReader(f)]
+    assert sum(losses[-10:]) < 0.5 * sum(losses[:10])
+    assert metrics["promotion"]["baseline"]["version"] == 1
+    store = ModelStore(tmp_path / "store")
+    store.reload()
+    assert store.manifest("nahaco", 2).training["teacher"] == 1
