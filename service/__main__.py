@@ -30,7 +30,7 @@ def _plan(args: argparse.Namespace) -> int:
     try:
         request = PlanRequest.model_validate_json(Path(args.request).read_bytes())
         store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
-        if request.solver.heuristic == "neural":
+        if request.solver.heuristic != "expert":
             store.reload()
         response = Planner(settings, store).plan(request)
     except ValidationError as exc:

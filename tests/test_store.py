@@ -232,3 +232,34 @@ def test_a_version_that_was_not_promoted_never_serves_by_default(tmp_path):
     pinned = ModelStore(tmp_path, pinned=2)
     pinned.reload()
     assert pinned.default().ref.version == 2 and pinned.why(pinned.default()) == "pinned by NAHACO_MODEL_VERSION=2"
+
+
+def test_auto_plans_with_the_network_only_where_it_measured_better(tmp_path):
+    """The default heuristic rule: the network for a single route without local search,
+    Eq. 7 with local search on and for fleets; the response names the one used."""
+    add_version(tmp_path, 1)
+    with _client(tmp_path) as c:
+        def used(**solver) -> tuple[str, dict | None]:
+            body = tiny_request(**solver)
+            if solver.pop("fleet", False):
+                body["solver"].pop("fleet")
+                body["agvs"] = [{"id": "agv1", "start": "a"}]
+            r = c.post("/v1/plans", json=body)
+            assert r.status_code == 200, r.text
+            return r.json()["solver"]["heuristic"], r.json()["model"]
+
+        heuristic, model = used(local_search=False)
+        assert heuristic == "neural" and model["version"] == 1
+        assert used() == ("expert", None)
+        assert used(local_search=False, fleet=True) == ("expert", None)
+        assert used(heuristic="expert", local_search=False) == ("expert", None)
+        assert used(heuristic="neural")[0] == "neural"
+
+
+def test_auto_without_a_model_plans_with_eq7_and_says_so(tmp_path):
+    with _client(tmp_path / "empty") as c:
+        r = c.post("/v1/plans", json=tiny_request(local_search=False))
+        assert r.status_code == 200, r.text
+        assert r.json()["solver"]["heuristic"] == "expert" and r.json()["model"] is None
+        assert any("heuristic auto chose the network" in w for w in r.json()["solver"]["warnings"])
+        assert c.post("/v1/plans", json=tiny_request(heuristic="neural")).status_code == 503

@@ -208,8 +208,13 @@ class CostModel(_Strict):
 
 
 class SolverOptions(_Strict):
-    heuristic: Literal["neural", "expert"] = "expert"
-    model_version: int | None = Field(None, ge=1)
+    heuristic: Literal["auto", "neural", "expert"] = Field(
+        "auto", description="expert: Eq. 7 (1 / leg cost); neural: the served model's network (503 without one); "
+        "auto: the network where it measurably beats Eq. 7, a single route with local_search false, else Eq. 7 "
+        "(README, 'Which heuristic'). The response's solver.heuristic names the one used"
+    )
+    model_version: int | None = Field(None, ge=1, description="The model version a neural plan uses "
+                                      "(default: the store's default)")
     ants: int | None = Field(None, ge=1)
     iterations: int | None = Field(None, ge=1)
     time_limit_ms: int | None = Field(None, ge=1)

@@ -135,12 +135,9 @@ class Planner:
         """Refuse now (ServiceError) what :meth:`plan` would refuse before searching: the
         limits, the model, and everything building the problem checks."""
         check_limits(self.settings, request)
-        if request.solver.heuristic == "neural":
-            if self.models is None:
-                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
-            self.models.get(request.solver.model_version)
         check_baseline(request)
         request = fleet_of_one_if_needed(request)
+        self._model(request)
         problem = build_problem(request)
         if request.agvs is not None:
             fleet.fleet_data(problem, request, underway(problem, request))
@@ -175,17 +172,15 @@ class Planner:
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
         limit_ms = time_limit_ms(self.settings, request)
         # Resolve the model before the clock-heavy work, so a bad version fails fast.
-        model = None
-        if opts.heuristic == "neural":
-            if self.models is None:
-                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
-            model = self.models.get(opts.model_version)
+        model, model_warning = self._model(request)
 
         problem = build_problem(request)
         eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
-            eta = cm.expert_heuristic(problem.cost)
-            eta[: problem.n, : problem.n] = model.heuristic(problem.stops())
+            eta = model.heuristic(problem.stops())
+            if problem.cost.shape[0] > problem.n:
+                stops, eta = eta, cm.expert_heuristic(problem.cost)
+                eta[: problem.n, : problem.n] = stops
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
 
         fleet_plan = request.agvs is not None
@@ -215,7 +210,7 @@ class Planner:
 
         beta = model.beta if model is not None else None
         built = time.perf_counter()
-        warnings = []
+        warnings = [model_warning] if model_warning else []
         if built - start > budget:
             warnings.append(f"building the stop-to-stop costs took {1000 * (built - start):.0f} ms, more than "
                             f"the time limit of {1000 * budget:.0f} ms: the plan is the first valid one")
@@ -231,7 +226,7 @@ class Planner:
                 totals=totals,
                 changes=changes(request, planned, unassigned),
                 solver=SolverReport(
-                    heuristic=opts.heuristic, iterations=iterations,
+                    heuristic="neural" if model is not None else "expert", iterations=iterations,
                     elapsed_ms=round((time.perf_counter() - start) * 1000.0, 3), ants=ants, seed=seed,
                     local_search=opts.local_search, time_limit_ms=limit_ms, stopped_by=stopped,
                     warnings=warnings,
@@ -366,6 +361,22 @@ class Planner:
         stopped = _stopped_by(None, o.iterations, stop, done)
         return routes, unserved_as_unassigned(unserved), done, params.n_ants, stopped
 
+    def _model(self, request: PlanRequest) -> tuple[NeuralHeuristic | None, str | None]:
+        """The network a request plans with (None: Eq. 7) and, where ``auto`` chose the
+        network but none is loaded, the warning that says it planned with Eq. 7."""
+        opts = request.solver
+        if opts.heuristic == "expert" or (opts.heuristic == "auto" and not neural_by_default(request)):
+            return None, None
+        try:
+            if self.models is None:
+                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
+            return self.models.get(opts.model_version), None
+        except ModelUnavailable as exc:
+            if opts.heuristic == "neural":
+                raise
+            return None, (f"heuristic auto chose the network for this request, but no model could serve it "
+                          f"({exc.code}); planned with the expert heuristic")
+
     def _params(self, request: PlanRequest, n: int, beta: float | None, converging: bool) -> ColonyParams:
         """Colony settings for the request. A converging search stops at its first plateau,
         which Lin-Kernighan chains reach no sooner: 200 cargo took 2.5 times as long with
@@ -379,6 +390,15 @@ class Planner:
             beta=beta if beta is not None else ColonyParams.beta,
             lin_kernighan=not converging,
         )
+
+
+def neural_by_default(request: PlanRequest) -> bool:
+    """The default heuristic rule (``heuristic: "auto"``), from bench/RESULTS.md ("The
+    default heuristic"): the network where it measurably beats Eq. 7, a single route
+    searched without local search; Eq. 7 wherever the network showed no gain (local
+    search on, at any budget, and fleets). ``request`` as planned (after
+    :func:`fleet_of_one_if_needed`)."""
+    return request.agvs is None and not request.solver.local_search
 
 
 def fleet_of_one_if_needed(request: PlanRequest) -> PlanRequest:
