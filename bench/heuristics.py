@@ -33,8 +33,10 @@ from scipy import stats
 from bench.quality import problems
 from bench.references import lkh3
 from service.aco import ColonyParams, MaxIterations, MaxRuntime, solve
+from service.aco.colony import candidate_lists
+from service.aco.construct import nearest_neighbour
 from service.config import get_settings
-from service.domain.cost import expert_heuristic
+from service.domain.cost import expert_heuristic, tour_cost
 from service.domain.problem import Problem
 from service.store import LoadedModel, ModelStore
 
@@ -62,6 +64,9 @@ def plan_instance(p: Problem, t_ref: float, heuristics: dict[str, Heuristic], re
                   args: argparse.Namespace) -> dict[tuple[str, str], list[float]]:
     """Costs per (heuristic, regime), one per colony seed."""
     out: dict[tuple[str, str], list[float]] = defaultdict(list)
+    if "no-LS" in regimes:  # the nearest-neighbour tour by cost, as a colony without local search starts
+        greedy = nearest_neighbour(p.cost, candidate_lists(p.cost, ColonyParams.candidates, largest=False))
+        out["greedy", "no-LS"] = [tour_cost(greedy, p.cost)] * args.seeds
     for seed in range(1, args.seeds + 1):
         for heur, (make_eta, beta) in heuristics.items():
             for regime in regimes:
@@ -99,6 +104,8 @@ def collect(args: argparse.Namespace) -> Gaps:
                 line = [f"{label} (LKH {t_ref:.2f}s)"]
                 for regime in regimes:
                     g = {h: [c / ref - 1 for c in costs[h, regime]] for h in heuristics}
+                    if ("greedy", regime) in costs:
+                        g["greedy"] = [c / ref - 1 for c in costs["greedy", regime]]
                     gaps.update({(label, h, regime): v for h, v in g.items()})
                     line.append(f"{regime} " + " vs ".join(f"{100 * np.mean(v):+.3f}%" for v in g.values()))
                 print(" | ".join(line), flush=True)
@@ -122,7 +129,7 @@ def summarise(gaps: Gaps) -> str:
     by_set = {name: [lab for lab in labels if lab.split("#")[0] == name] for name in sets}
     by_set["**all**"] = labels
     mean = {k: float(np.mean(v)) for k, v in gaps.items()}
-    cols = [(r, h) for r in regimes for h in heuristics]
+    cols = [(r, h) for r in regimes for h in heuristics if (labels[0], h, r) in gaps]
     out = ["| set | " + " | ".join(f"{h}, {r}" for r, h in cols) + " |", "|---|" + "---|" * len(cols)]
     for name, mine in by_set.items():
         cells = [f"{100 * np.mean([mean[lab, h, r] for lab in mine]):+.3f}%" for r, h in cols]
@@ -141,6 +148,18 @@ def summarise(gaps: Gaps) -> str:
                 cell += f"; {(diff < -tol).sum()} / {(diff > tol).sum()} / {(abs(diff) <= tol).sum()}"
             cells.append(cell)
         out.append(f"| {name} | " + " | ".join(cells) + " |")
+    if "greedy" in heuristics:
+        out += ["", "without local search, each heuristic's answer - the nearest-neighbour tour, gap points, "
+                "mean [95% CI]; instances where the answer is better / not:", "",
+                "| set | expert | neural |", "|---|---|---|"]
+        for name, mine in by_set.items():
+            cells = []
+            for h in ("expert", "neural"):
+                diff = np.array([mean[lab, h, "no-LS"] - mean[lab, "greedy", "no-LS"] for lab in mine])
+                m, half = paired(diff)
+                cells.append(f"{100 * m:+.3f} [{100 * (m - half):+.3f}, {100 * (m + half):+.3f}]; "
+                             f"{(diff < -1e-9).sum()} / {(diff >= -1e-9).sum()}")
+            out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
