@@ -26,6 +26,7 @@ from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.planner import Planner
+from service.store import ModelStore
 
 HEURISTICS = ("expert", "neural")
 # Seeds 101-105 are the fleet benchmark's report seeds (never tuned on); 106 makes six per
@@ -36,7 +37,11 @@ Costs = dict[tuple[str, str, str], float]  # (instance, budget, heuristic) -> to
 
 
 def collect(args: argparse.Namespace) -> Costs:
-    planner = Planner(Settings(warmup=False))
+    settings = Settings(warmup=False)
+    store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
+    store.reload()
+    print(f"model {store.get(None).ref.name}/{store.get(None).ref.version}")
+    planner = Planner(settings, store)
     for h in HEURISTICS:  # compile the kernels and load the model before any clock starts
         planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300,
                                                                                   "heuristic": h})))
