@@ -226,13 +226,14 @@ class ModelStore:
                 "default": self.default().ref.model_dump() if self.default() else None,
             }
 
-    def default(self) -> LoadedModel | None:
-        """The pinned version, else the newest promoted one: a version that validated
-        worse than the default it was measured against never becomes it by being newer."""
+    def default(self, exclude: int | None = None) -> LoadedModel | None:
+        """The pinned version, else the newest promoted one (other than ``exclude``): a
+        version that validated worse than the default it was measured against never
+        becomes it by being newer."""
         models = self._models
         if self.pinned is not None:
             return models.get((self.name, self.pinned))
-        versions = [v for (n, v), m in models.items() if n == self.name and m.manifest.promoted]
+        versions = [v for (n, v), m in models.items() if n == self.name and m.manifest.promoted and v != exclude]
         return models[(self.name, max(versions))] if versions else None
 
     def why(self, model: LoadedModel) -> str:

@@ -61,6 +61,7 @@ class TrainConfig:
     pool: int = 192
     val_every: int = 50
     val_iterations: int = 40
+    val_instances: int = 6
     ls_weight: float = 0.0  # share of the cost after local search in each ant's cost
     init: str = ""  # state dict to start from (fine-tuning)
     seed: int = 0
@@ -71,6 +72,8 @@ class TrainConfig:
     export: bool = True
     promote: bool = False  # serve by default even if it validates worse than the default
     teacher: int = 0  # a store version to distil (its log-heuristic per leg) instead of the loss
+    promotion_instances: int = 24  # held-out instances the promotion decision is measured on
+    judge: int = 0  # train nothing: measure this store version for promotion and record it
 
 
 @dataclass
@@ -144,14 +147,34 @@ def heuristic(model: torch.nn.Module, s: Sample) -> torch.Tensor:
     return eta
 
 
-def validation_set(seed: int) -> list[Problem]:
-    """Fixed held-out instances: warehouses of 100 cargo (one one-way) and TSP100."""
+def validation_set(seed: int, count: int = 6) -> list[Problem]:
+    """Fixed held-out instances the best checkpoint is chosen on: half warehouses of 100
+    cargo (every third one-way), half TSP100."""
     out = []
-    for k in range(3):
-        body = warehouse_request(100, seed + k, levels=4, aisles=10, slots=20, one_way=(k == 2))
+    for k in range(count // 2):
+        body = warehouse_request(100, seed + k, levels=4, aisles=10, slots=20, one_way=(k % 3 == 2))
         out.append(build_problem(PlanRequest.model_validate(body)))
-    for k in range(3):
+    for k in range(count - count // 2):
         out.append(build_problem(PlanRequest.model_validate(tsp_request(tsp_coords(101, seed + 10 + k)))))
+    return out
+
+
+def promotion_set(count: int, seed: int = 20_000) -> list[Problem]:
+    """Held-out instances the promotion decision alone is measured on, half warehouses of
+    100-200 cargo (every third one-way), half uniform TSP of 100-200 stops. No checkpoint
+    is chosen on them: the validation set picks the checkpoint, and the best of a run's
+    checkpoints on its 6 instances looks better than it is (a distilled student validated
+    -6.66% against its teacher's -5.95% there, and was 1.5 gap points worse on 60 held-out
+    instances: bench/RESULTS.md)."""
+    out = []
+    for k in range(count):
+        size = (100, 150, 200)[(k // 2) % 3]
+        if k % 2 == 0:
+            body = warehouse_request(size, seed + k, levels=3, aisles=10, slots=max(12, size // 12),
+                                     one_way=(k // 2) % 3 == 2)
+        else:
+            body = tsp_request(tsp_coords(size + 1, seed + k))
+        out.append(build_problem(PlanRequest.model_validate(body)))
     return out
 
 
@@ -239,19 +262,50 @@ def promotion(candidate_gap: float, baseline_version: int | None, baseline_gap: 
             "baseline": {"version": baseline_version, "val_gap_vs_expert": baseline_gap}}
 
 
-def _baseline(store: Path, cfg: TrainConfig, val: list[Problem], val_expert: list[float]) -> tuple[int | None,
-                                                                                                   float | None]:
-    """The store's current default and its gap on this run's held-out set (with its own
-    features and exponent)."""
+def _baseline(store: Path, cfg: TrainConfig, val: list[Problem], val_expert: list[float],
+              exclude: int | None = None) -> tuple[int | None, float | None]:
+    """The store's default (among the versions but ``exclude``) and its gap on a held-out
+    set, with its own features and exponent."""
     from service.store import ModelStore
 
     current = ModelStore(store, cfg.name)
     current.reload()
-    model = current.default()
+    model = current.default(exclude)
     if model is None:
         return None, None
     own = TrainConfig(**{**asdict(cfg), "k": model.manifest.features.k, "beta": model.beta})
     return model.ref.version, validate(model.module, val, val_expert, own)
+
+
+def measure_promotion(model: torch.nn.Module, cfg: TrainConfig, store: Path, exclude: int | None = None) -> dict:
+    """Whether a network may serve by default: its gap against the expert and the current
+    default's, both on :func:`promotion_set` (with ``cfg.k`` and ``cfg.beta`` for it)."""
+    promo = promotion_set(cfg.promotion_instances)
+    expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in promo]
+    gap = validate(model, promo, expert, cfg)
+    base_version, base_gap = _baseline(store, cfg, promo, expert, exclude)
+    decision = promotion(gap, base_version, base_gap, cfg.promote)
+    decision["protocol"] = (f"{len(promo)} held-out instances no checkpoint was chosen on (seeds 20000+); "
+                            f"colony without local search, 32 ants, {cfg.val_iterations} iterations, seed 1")
+    return decision
+
+
+def judge(cfg: TrainConfig) -> dict:
+    """Measure store version ``cfg.judge`` for promotion against the default among the
+    other versions, and record the decision in its manifest (``--promote`` forces it)."""
+    from service.store import ModelStore
+
+    store = Path(cfg.store) if cfg.store else get_settings().model_store
+    models = ModelStore(store, cfg.name)
+    models.reload()
+    candidate = models.get(cfg.judge)
+    own = TrainConfig(**{**asdict(cfg), "k": candidate.manifest.features.k, "beta": candidate.beta})
+    decision = measure_promotion(candidate.module, own, store, exclude=cfg.judge)
+    path = store / cfg.name / str(cfg.judge) / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["promotion"] = decision
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+    return decision
 
 
 def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promoted: dict | None = None) -> Path:
@@ -291,7 +345,7 @@ def train(cfg: TrainConfig) -> dict:
     with_ls = cfg.ls_weight > 0
     pool = [to_sample(random_problem(rng, cfg.min_size, cfg.max_size), cfg.k, with_ls) for _ in range(cfg.pool)]
     greedy = [_greedy_cost(s.problem.cost) for s in pool]
-    val = validation_set(10_000 + cfg.seed)
+    val = validation_set(10_000 + cfg.seed, cfg.val_instances)
     val_expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in val]
 
     store = Path(cfg.store) if cfg.store else get_settings().model_store
@@ -360,13 +414,14 @@ def train(cfg: TrainConfig) -> dict:
     }
     (run / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if cfg.export:
-        base_version, base_gap = _baseline(store, cfg, val, val_expert)
-        decision = promotion(best["val_gap_vs_expert"], base_version, base_gap, cfg.promote)
+        model.eval()
+        decision = measure_promotion(model, cfg, store)
         folder = export(model, cfg, metrics, store, decision)
         metrics["promotion"] = decision
+        base = decision["baseline"]
         log.info("exported %s (%s)", folder, "promoted" if decision["promoted"] else
-                 f"not promoted: {best['val_gap_vs_expert']:+.2%} vs expert against version {base_version}'s "
-                 f"{base_gap:+.2%}; --promote serves it anyway")
+                 f"not promoted: {decision['val_gap_vs_expert']:+.2%} vs expert against version {base['version']}'s "
+                 f"{base['val_gap_vs_expert']:+.2%}; --promote serves it anyway")
     return metrics
 
 
@@ -387,6 +442,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.loss not in LOSSES:
         ap.error(f"--loss must be one of {sorted(LOSSES)}")
-    metrics = train(TrainConfig(**vars(args)))
-    print(json.dumps(metrics, indent=2))
+    cfg = TrainConfig(**vars(args))
+    print(json.dumps(judge(cfg) if cfg.judge else train(cfg), indent=2))
     return 0

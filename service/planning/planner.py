@@ -367,15 +367,15 @@ class Planner:
         opts = request.solver
         if opts.heuristic == "expert" or (opts.heuristic == "auto" and not neural_by_default(request)):
             return None, None
-        try:
-            if self.models is None:
-                raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
-            return self.models.get(opts.model_version), None
-        except ModelUnavailable as exc:
-            if opts.heuristic == "neural":
-                raise
-            return None, (f"heuristic auto chose the network for this request, but no model could serve it "
-                          f"({exc.code}); planned with the expert heuristic")
+        if self.models is not None:
+            try:
+                return self.models.get(opts.model_version), None
+            except ModelUnavailable:
+                if opts.heuristic == "neural":
+                    raise
+        elif opts.heuristic == "neural":
+            raise ModelUnavailable("no_model", "no model is loaded: use heuristic 'expert'", "solver.heuristic")
+        return None, "heuristic auto chose the network for this request, but no model is loaded: planned with Eq. 7"
 
     def _params(self, request: PlanRequest, n: int, beta: float | None, converging: bool) -> ColonyParams:
         """Colony settings for the request. A converging search stops at its first plateau,
@@ -393,11 +393,11 @@ class Planner:
 
 
 def neural_by_default(request: PlanRequest) -> bool:
-    """The default heuristic rule (``heuristic: "auto"``), from bench/RESULTS.md ("The
-    default heuristic"): the network where it measurably beats Eq. 7, a single route
-    searched without local search; Eq. 7 wherever the network showed no gain (local
-    search on, at any budget, and fleets). ``request`` as planned (after
-    :func:`fleet_of_one_if_needed`)."""
+    """The default heuristic rule (``heuristic: "auto"``; README, "Which heuristic", from
+    bench/RESULTS.md, "The learned heuristic earns its place"): the network where it
+    measurably beats Eq. 7, a single route searched without local search; Eq. 7 wherever
+    the network showed no gain (local search on, at any budget, and fleets). ``request``
+    as planned (after :func:`fleet_of_one_if_needed`)."""
     return request.agvs is None and not request.solver.local_search
 
 

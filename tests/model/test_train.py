@@ -11,7 +11,7 @@ from service.store import ModelStore
 def test_a_tiny_training_run_exports_a_servable_model(tmp_path):
     """Three steps (with the after-local-search cost mixed in) leave every artefact."""
     cfg = TrainConfig(minutes=5, steps=3, pool=3, batch=2, ants=4, width=8, layers=2, k=8,
-                      min_size=15, max_size=25, val_every=2, val_iterations=2, ls_weight=0.5,
+                      min_size=15, max_size=25, val_every=2, val_iterations=2, ls_weight=0.5, promotion_instances=2,
                       run_dir=str(tmp_path / "run"), store=str(tmp_path / "store"), version=3)
     metrics = train(cfg)
     run = tmp_path / "run"
@@ -37,7 +37,7 @@ def test_a_new_version_is_measured_against_the_default_on_the_same_held_out_set(
     """A second export records the default's gap on its own validation set beside its
     own, and serves by default only if it is no worse (or with --promote)."""
     common = dict(minutes=5, steps=2, pool=3, batch=2, ants=4, width=8, layers=2, k=8, min_size=15, max_size=25,
-                  val_every=2, val_iterations=2, store=str(tmp_path / "store"))
+                  val_every=2, val_iterations=2, promotion_instances=2, store=str(tmp_path / "store"))
     first = train(TrainConfig(**common, run_dir=str(tmp_path / "a"), version=1))
     assert first["promotion"]["promoted"] and first["promotion"]["baseline"]["version"] is None
     second = train(TrainConfig(**common, run_dir=str(tmp_path / "b"), version=2, seed=5))
@@ -59,7 +59,7 @@ def test_distilling_a_version_trains_a_student_that_follows_its_teacher(tmp_path
     import csv
 
     common = dict(minutes=5, pool=3, batch=2, ants=4, k=8, min_size=15, max_size=25, val_iterations=2,
-                  store=str(tmp_path / "store"))
+                  promotion_instances=2, store=str(tmp_path / "store"))
     train(TrainConfig(**common, steps=2, val_every=2, width=8, layers=2, run_dir=str(tmp_path / "t"), version=1))
     metrics = train(TrainConfig(**common, steps=60, val_every=30, width=8, layers=1, lr=3e-3, teacher=1,
                                 run_dir=str(tmp_path / "s"), version=2))
@@ -70,3 +70,23 @@ def test_distilling_a_version_trains_a_student_that_follows_its_teacher(tmp_path
     store = ModelStore(tmp_path / "store")
     store.reload()
     assert store.manifest("nahaco", 2).training["teacher"] == 1
+
+
+def test_judging_a_version_records_its_promotion_against_the_others_default(tmp_path):
+    """--judge V: V measured on the promotion set against the default among the other
+    versions, the decision written into V's manifest."""
+    from service.model.train import judge, promotion_set
+
+    common = dict(minutes=5, steps=2, pool=3, batch=2, ants=4, width=8, layers=2, k=8, min_size=15, max_size=25,
+                  val_every=2, val_iterations=2, promotion_instances=2, store=str(tmp_path / "store"))
+    train(TrainConfig(**common, run_dir=str(tmp_path / "a"), version=1))
+    train(TrainConfig(**common, run_dir=str(tmp_path / "b"), version=2, seed=5, promote=True))
+    decision = judge(TrainConfig(**common, judge=2))
+    assert decision["baseline"]["version"] == 1 and "2 held-out instances" in decision["protocol"]
+    store = ModelStore(tmp_path / "store")
+    store.reload()
+    assert store.manifest("nahaco", 2).promotion.promoted == decision["promoted"]
+    assert store.default().ref.version == (2 if decision["promoted"] else 1)
+    val = {p.cost.tobytes() for p in promotion_set(4)}
+    from service.model.train import validation_set
+    assert not val & {p.cost.tobytes() for p in validation_set(10_000, 24)}, "the promotion set is held out"
