@@ -1,20 +1,21 @@
 """The network's forward pass on numpy and numba, for serving inside real-time budgets.
 
 TorchScript runs :class:`service.model.network.NahacoNet` as some 200 small operators,
-each a pass over an (E, 32) array with its own dispatch: about 6 ms for 100 stops on this
-service's CPUs, most of a 25 ms budget. The same arithmetic needs 60 MFLOP there. This
+each a pass over an (E, 32) array with its own dispatch: 5-8 ms for 100 stops with the
+12-layer v1 on this service's CPUs, a quarter of a 25 ms budget, for about 60 MFLOP. This
 runtime reads the weights out of the verified TorchScript module (the store's artefact is
-unchanged) and runs them as one matrix product per layer and one fused pass over the legs:
+unchanged) and runs each layer as two matrix products and one fused pass over the legs:
 
 - batch norm (eval mode) folds into the linear maps in front of it;
 - a layer's four node maps are one (width, 4 width) product;
 - the first MLP layer over ``[w, x_src, x_dst]`` is split into one product over the legs
   and two over the stops, gathered.
 
-``sigmoid`` and ``silu`` use a rational tanh (Eigen's float approximation, within 1e-6
-of tanh) so the fused loops vectorise without a vector maths library. The store checks
-every model against its TorchScript module on a probe (:func:`agrees`) and serves it
-through TorchScript where they differ.
+``sigmoid`` and ``silu`` use a rational tanh (Eigen's float approximation, within 3e-7
+of tanh), and the kernels numpy's error model (no division-by-zero branch), so the fused
+loops vectorise without a vector maths library. The store checks every model against its
+TorchScript module on a probe (:func:`disagreement`) and serves it through TorchScript
+where they differ.
 """
 
 from __future__ import annotations
