@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.families import FAMILIES, family_request
-from bench.heuristics import paired
+from bench.heuristics import interval
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
@@ -71,16 +71,14 @@ def summarise(costs: Costs) -> str:
     budgets = list(dict.fromkeys(k[1] for k in costs))
     families = list(dict.fromkeys(lab.split("#")[0] for lab in labels))
     groups = {f: [lab for lab in labels if lab.split("#")[0] == f] for f in families} | {"**all**": labels}
-    out = ["neural / expert - 1 per instance, total cost (congestion included): mean [95% CI]; "
-           "instances where neural is better / worse", "",
+    out = [("neural / expert - 1 per instance, total cost (congestion included): mean [95% CI]; "
+            "instances where neural is better / worse"), "",
            "| family | " + " | ".join(budgets) + " |", "|---|" + "---|" * len(budgets)]
     for group, mine in groups.items():
         cells = []
         for b in budgets:
             diff = np.array([costs[lab, b, "neural"] / costs[lab, b, "expert"] - 1 for lab in mine])
-            m, half = paired(diff)
-            cells.append(f"{100 * m:+.3f}% [{100 * (m - half):+.3f}, {100 * (m + half):+.3f}]; "
-                         f"{(diff < 0).sum()} / {(diff > 0).sum()}")
+            cells.append(f"{interval(diff, unit='%')}; {(diff < 0).sum()} / {(diff > 0).sum()}")
         out.append(f"| {group} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 

@@ -119,6 +119,12 @@ def paired(diff: np.ndarray) -> tuple[float, float]:
     return float(diff.mean()), half
 
 
+def interval(diff: np.ndarray, digits: int = 3, unit: str = "") -> str:
+    """'mean [low, high]' of per-instance differences (fractions, printed x 100)."""
+    m, half = paired(diff)
+    return f"{100 * m:+.{digits}f}{unit} [{100 * (m - half):+.{digits}f}, {100 * (m + half):+.{digits}f}]"
+
+
 def summarise(gaps: Gaps) -> str:
     """The tables of bench/RESULTS.md: mean gaps per set, then neural - expert paired
     per instance (mean over its seeds) with a 95% confidence interval."""
@@ -141,24 +147,21 @@ def summarise(gaps: Gaps) -> str:
         cells = []
         for r in regimes:
             diff = np.array([mean[lab, "neural", r] - mean[lab, "expert", r] for lab in mine])
-            m, half = paired(diff)
-            cell = f"{100 * m:+.4f} [{100 * (m - half):+.4f}, {100 * (m + half):+.4f}]"
+            cell = interval(diff, digits=4)
             if name == "**all**":
                 tol = 1e-7
                 cell += f"; {(diff < -tol).sum()} / {(diff > tol).sum()} / {(abs(diff) <= tol).sum()}"
             cells.append(cell)
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     if "greedy" in heuristics:
-        out += ["", "without local search, each heuristic's answer - the nearest-neighbour tour, gap points, "
-                "mean [95% CI]; instances where the answer is better / not:", "",
+        out += ["", ("without local search, each heuristic's answer - the nearest-neighbour tour, gap points, "
+                     "mean [95% CI]; instances where the answer is better / not:"), "",
                 "| set | expert | neural |", "|---|---|---|"]
         for name, mine in by_set.items():
             cells = []
             for h in ("expert", "neural"):
                 diff = np.array([mean[lab, h, "no-LS"] - mean[lab, "greedy", "no-LS"] for lab in mine])
-                m, half = paired(diff)
-                cells.append(f"{100 * m:+.3f} [{100 * (m - half):+.3f}, {100 * (m + half):+.3f}]; "
-                             f"{(diff < -1e-9).sum()} / {(diff >= -1e-9).sum()}")
+                cells.append(f"{interval(diff)}; {(diff < -1e-9).sum()} / {(diff >= -1e-9).sum()}")
             out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
