@@ -2,6 +2,7 @@
 TorchScript and through the lean runtime, and the heuristic as the planner gets it.
 
     python -m bench.inference
+    NAHACO_MODEL_VERSION=2 python -m bench.inference   # another version
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def _best_ms(fn, runs: int = 15) -> float:
 
 def main() -> None:
     cfg = get_settings()
-    store = ModelStore(cfg.model_store)
+    store = ModelStore(cfg.model_store, cfg.model_name, cfg.model_version)
     store.reload()
     model = store.default()
     if model is None:
