@@ -14,7 +14,6 @@ import numba as nb
 import numpy as np
 
 from service.aco.colony import candidate_lists
-from service.domain.cost import expert_heuristic
 from service.domain.problem import Problem
 
 FEATURE_VERSION = 1

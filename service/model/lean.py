@@ -25,6 +25,8 @@ from collections.abc import Callable
 import numba as nb
 import numpy as np
 
+from service.model.features import DYNAMIC_FEATURES, EDGE_FEATURES, NODE_FEATURES
+
 _TANH_CLAMP = np.float32(7.90531110763549805)
 _A = tuple(np.float32(a) for a in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
                                     5.12229709037114e-08, -8.60467152213735e-11, 2.00018790482477e-13,
@@ -227,8 +229,6 @@ UNKNOWN_NETWORK = (KeyError, IndexError, ValueError, nb.core.errors.NumbaError)
 
 def probe(k: int, n: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Inputs in the features' layout (n stops, k legs each) to compare two runtimes on."""
-    from service.model.features import DYNAMIC_FEATURES, EDGE_FEATURES, NODE_FEATURES
-
     rng = np.random.default_rng(seed)
     k = min(k, n - 1)
     dst = np.array([rng.choice(np.delete(np.arange(n), i), k, replace=False) for i in range(n)]).reshape(-1)

@@ -37,7 +37,7 @@ from service.model import features as feats
 from service.model import torchscript
 from service.model.carl import LOSSES, sample_tours, tour_costs
 from service.model.network import NahacoNet
-from service.store import sha256_of
+from service.store import ModelStore, sha256_of
 
 log = logging.getLogger("service.train")
 
@@ -126,13 +126,25 @@ def distil_loss(student: torch.Tensor, teacher: torch.Tensor) -> torch.Tensor:
     return ((student.clamp_min(floor).log() - teacher.clamp_min(floor).log()) ** 2).mean()
 
 
+def _store_path(cfg: TrainConfig) -> Path:
+    return Path(cfg.store) if cfg.store else get_settings().model_store
+
+
+def _loaded_store(store: Path, cfg: TrainConfig) -> ModelStore:
+    """The store's models of ``cfg.name``, loaded (the teacher, the default to beat, a version to judge)."""
+    models = ModelStore(store, cfg.name)
+    models.reload()
+    return models
+
+
+def _config_for(cfg: TrainConfig, model) -> TrainConfig:
+    """``cfg`` with a stored model's own features (k) and exponent, to validate it with."""
+    return TrainConfig(**{**asdict(cfg), "k": model.manifest.features.k, "beta": model.beta})
+
+
 def _teacher_outputs(cfg: TrainConfig, store: Path, pool: list[Sample]) -> list[torch.Tensor]:
     """The teacher version's heuristic on every training instance."""
-    from service.store import ModelStore
-
-    teachers = ModelStore(store, cfg.name)
-    teachers.reload()
-    teacher = teachers.get(cfg.teacher)
+    teacher = _loaded_store(store, cfg).get(cfg.teacher)
     if teacher.manifest.features.k != cfg.k:
         raise SystemExit(f"--k {cfg.k} differs from the teacher's {teacher.manifest.features.k}")
     with torch.inference_mode():
@@ -266,15 +278,10 @@ def _baseline(store: Path, cfg: TrainConfig, val: list[Problem], val_expert: lis
               exclude: int | None = None) -> tuple[int | None, float | None]:
     """The store's default (among the versions but ``exclude``) and its gap on a held-out
     set, with its own features and exponent."""
-    from service.store import ModelStore
-
-    current = ModelStore(store, cfg.name)
-    current.reload()
-    model = current.default(exclude)
+    model = _loaded_store(store, cfg).default(exclude)
     if model is None:
         return None, None
-    own = TrainConfig(**{**asdict(cfg), "k": model.manifest.features.k, "beta": model.beta})
-    return model.ref.version, validate(model.module, val, val_expert, own)
+    return model.ref.version, validate(model.module, val, val_expert, _config_for(cfg, model))
 
 
 def measure_promotion(model: torch.nn.Module, cfg: TrainConfig, store: Path, exclude: int | None = None) -> dict:
@@ -293,14 +300,9 @@ def measure_promotion(model: torch.nn.Module, cfg: TrainConfig, store: Path, exc
 def judge(cfg: TrainConfig) -> dict:
     """Measure store version ``cfg.judge`` for promotion against the default among the
     other versions, and record the decision in its manifest (``--promote`` forces it)."""
-    from service.store import ModelStore
-
-    store = Path(cfg.store) if cfg.store else get_settings().model_store
-    models = ModelStore(store, cfg.name)
-    models.reload()
-    candidate = models.get(cfg.judge)
-    own = TrainConfig(**{**asdict(cfg), "k": candidate.manifest.features.k, "beta": candidate.beta})
-    decision = measure_promotion(candidate.module, own, store, exclude=cfg.judge)
+    store = _store_path(cfg)
+    candidate = _loaded_store(store, cfg).get(cfg.judge)
+    decision = measure_promotion(candidate.module, _config_for(cfg, candidate), store, exclude=cfg.judge)
     path = store / cfg.name / str(cfg.judge) / "manifest.json"
     manifest = json.loads(path.read_text())
     manifest["promotion"] = decision
@@ -348,7 +350,7 @@ def train(cfg: TrainConfig) -> dict:
     val = validation_set(10_000 + cfg.seed, cfg.val_instances)
     val_expert = [colony_cost(p, expert_heuristic(p.cost), EXPERT_BETA, cfg.val_iterations, seed=1) for p in val]
 
-    store = Path(cfg.store) if cfg.store else get_settings().model_store
+    store = _store_path(cfg)
     targets = _teacher_outputs(cfg, store, pool) if cfg.teacher else None
 
     f = feats.build(pool[0].problem, cfg.k)
@@ -414,7 +416,6 @@ def train(cfg: TrainConfig) -> dict:
     }
     (run / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if cfg.export:
-        model.eval()
         decision = measure_promotion(model, cfg, store)
         folder = export(model, cfg, metrics, store, decision)
         metrics["promotion"] = decision

@@ -177,9 +177,11 @@ class Planner:
         problem = build_problem(request)
         eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
-            eta = model.heuristic(problem.stops())
-            if problem.cost.shape[0] > problem.n:
-                stops, eta = eta, cm.expert_heuristic(problem.cost)
+            stops = model.heuristic(problem.stops())
+            if problem.cost.shape[0] == problem.n:
+                eta = stops
+            else:
+                eta = cm.expert_heuristic(problem.cost)
                 eta[: problem.n, : problem.n] = stops
         budget = (limit_ms or self.settings.max_time_limit_ms) / 1000.0
 
