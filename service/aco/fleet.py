@@ -50,6 +50,11 @@ class FleetParams:
     avg_removed: float = 10.0  # SISR c-bar: customers removed per step on average
     max_string: int = 10  # SISR L-max
     blink: float = 0.01  # SISR blink rate of recreate
+    # SISR's split strings (alpha, beta): the share of ruined strings that keep a run of
+    # their customers, and the chance that the kept run stops growing at each customer.
+    # Plain strings only: 0.2 points worse on CVRPLIB X at 5 s, 0.2-0.3% on warehouse fleets.
+    split_rate: float = 0.5
+    split_depth: float = 0.01
     t_start: float = 1.5  # annealing temperature at the start, x the mean leg cost (0.6: 0.3 points worse on warehouse fleets)
     t_end: float = 0.01  # ... and at the end of the budget
     p_best: float = 0.05
@@ -66,6 +71,9 @@ class FleetParams:
             raise ValueError(f"ant_share must be in (0, 1], got {self.ant_share}")
         if not 0.0 <= self.blink < 1.0:
             raise ValueError(f"blink must be in [0, 1), got {self.blink}")
+        if not (0.0 <= self.split_rate <= 1.0 and 0.0 < self.split_depth <= 1.0):
+            raise ValueError(f"split_rate must be in [0, 1] and split_depth in (0, 1], got "
+                             f"{self.split_rate}, {self.split_depth}")
         if self.t_start < 0 or self.t_end < 0:
             raise ValueError("temperatures must be >= 0")
 
@@ -286,7 +294,7 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
             data, cur, best, scratch, adj, custs, steps, temp, temp, params.avg_removed,
-            params.max_string, params.blink, seed,
+            params.max_string, params.blink, seed, params.split_rate, params.split_depth,
         )
         seed = -1  # later chunks continue the stream
         pace.step_time = (time.perf_counter() - t) / steps

@@ -11,7 +11,8 @@ Where time windows or shifts bind, every move and insertion also keeps each rout
 time, from the earliest and latest service starts of :mod:`service.aco.routes`.
 
 Ruin and recreate follows SISR (Christiaens & Vanden Berghe 2020): remove strings of
-adjacent customers from a few routes near a random seed customer, reinsert every
+adjacent customers (some of them split around a run that stays) from a few routes near
+a random seed customer, reinsert every
 removed or unserved customer at its cheapest feasible place (with blinks), and
 accept by simulated annealing on the lexicographic objective (unserved priority,
 then cost).
@@ -642,7 +643,7 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
 
 @kernel
 def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
-                  avg_removed, max_string, blink, seed):  # pragma: no cover
+                  avg_removed, max_string, blink, seed, split_rate=0.0, split_depth=1.0):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
 
     The temperature falls geometrically from ``t_start`` to ``t_end`` over the chain.
@@ -650,7 +651,8 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
     ``s`` ends at the chain's current solution. ``adj`` (M, n) lists each customer's
     customers by increasing cost, itself first; ``x`` is the scratch space. Returns
     the number of improvements of ``best``. A ``seed`` < 0 continues the random stream
-    of the previous call (on the same thread).
+    of the previous call (on the same thread). ``split_rate`` and ``split_depth`` are
+    SISR's split strings (alpha, beta); a split_rate of 0 ruins plain strings only.
 
     A rejected step is undone route by route (the few it changed) rather than by copying
     the whole solution back: on 200 customers and 72 vehicles the two copies of every
@@ -703,10 +705,23 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                     continue
                 lmax = min(float(s.rlen[r]), ls_max)
                 length = int(np.random.random() * lmax) + 1
-                # A string of `length` customers holding z, at a random offset.
+                # SISR's split string (with probability split_rate): a window of length +
+                # kept customers loses `length` of them and keeps a run of `kept`, which
+                # grows until a draw below split_depth (SISR's beta) or the route's end.
+                # A split string takes customers from both sides of a run that stays, a
+                # change no plain string makes. Transport orders take plain strings.
+                kept = 0
+                keep_at = 0
+                if not paired and length < s.rlen[r] and np.random.random() < split_rate:
+                    kept = 1
+                    while length + kept < s.rlen[r] and np.random.random() < 1.0 - split_depth:
+                        kept += 1
+                    keep_at = np.random.randint(length + 1)
+                window = length + kept
+                # A window of `window` customers holding z, at a random offset.
                 p = s.pos[z]
-                lo = max(1, p - length + 1)
-                hi = min(p, s.rlen[r] - length + 1)
+                lo = max(1, p - window + 1)
+                hi = min(p, s.rlen[r] - window + 1)
                 first_pos = lo + np.random.randint(hi - lo + 1)
                 y = z
                 while s.pos[y] > first_pos:
@@ -714,10 +729,13 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 nt = _keep(d, s, x, r, nt)
                 # Nothing before the string changes, but a removed drop's pick may lie before it.
                 before = s.pred[y] if not paired else d.cost.shape[0] + 2 * r
-                for _ in range(length):
+                for i in range(window):
                     if y >= m:
                         break  # a string that took drops with it ran into the route's end
                     nxt = s.succ[y]
+                    if keep_at <= i < keep_at + kept:
+                        y = nxt
+                        continue
                     remove(d, s, y)
                     pending[np_] = y
                     np_ += 1

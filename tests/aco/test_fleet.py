@@ -89,7 +89,8 @@ def congested():
     return req, problem, data
 
 
-def test_kept_sums_match_a_recount_and_the_report(congested):
+@pytest.mark.parametrize("split_rate", [0.0, 1.0], ids=["plain strings", "split strings"])
+def test_kept_sums_match_a_recount_and_the_report(congested, split_rate):
     """After construction, local search and a ruin-and-recreate chain, the route sums kept
     move by move equal a recount from the links, and the plan's cost is the report's."""
     req, problem, data = congested
@@ -105,7 +106,8 @@ def test_kept_sums_match_a_recount_and_the_report(congested):
     recount(data, s)
     assert local_search(data, s, x, nbr, custs, 20) > 0
     copy_sol(s, best)
-    ruin_recreate(data, s, best, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5)
+    ruin_recreate(data, s, best, x, adj, custs, 300, 5.0, 0.5, 8.0, 6, 0.01, 5, split_rate, 0.01)
+    assert (s.load <= data.v_cap + 1e-9).all() and s.obj[0] == best.obj[0] == 0.0
     blind = req.model_copy(update={"cost_model": req.cost_model.model_copy(update={"agv_traffic": 0.0})})
     for sol in (s, best):
         copy_sol(sol, check)
