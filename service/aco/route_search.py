@@ -11,11 +11,10 @@ Where time windows or shifts bind, every move and insertion also keeps each rout
 time, from the earliest and latest service starts of :mod:`service.aco.routes`.
 
 Ruin and recreate follows SISR (Christiaens & Vanden Berghe 2020): remove strings of
-adjacent customers (some of them split around a run that stays) from a few routes near
-a random seed customer, reinsert every
-removed or unserved customer at its cheapest feasible place (with blinks), and
-accept by simulated annealing on the lexicographic objective (unserved priority,
-then cost).
+adjacent customers (some split around a run that stays) from a few routes near a random
+seed customer, reinsert every removed or unserved customer at its cheapest feasible place
+(with blinks), and accept by simulated annealing on the lexicographic objective (unserved
+priority, then cost).
 """
 
 from __future__ import annotations
