@@ -642,7 +642,7 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
 
 @kernel
 def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
-                  avg_removed, max_string, blink, seed, split_rate=0.0, split_depth=1.0):  # pragma: no cover
+                  avg_removed, max_string, blink, seed, split_rate, split_depth):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.
 
     The temperature falls geometrically from ``t_start`` to ``t_end`` over the chain.
@@ -706,7 +706,8 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 length = int(np.random.random() * lmax) + 1
                 # SISR's split string (with probability split_rate): a window of length +
                 # kept customers loses `length` of them and keeps a run of `kept`, which
-                # grows until a draw below split_depth (SISR's beta) or the route's end.
+                # grows one customer at a time until it stops, with probability split_depth
+                # (SISR's beta) each time, or reaches the route's end.
                 # A split string takes customers from both sides of a run that stays, a
                 # change no plain string makes. Transport orders take plain strings.
                 kept = 0

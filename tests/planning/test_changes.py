@@ -126,7 +126,7 @@ def test_the_annealing_keeps_the_change_cost_it_would_recount():
     copy_sol(s, best)
     custs = np.arange(1, m, dtype=np.int32)
     adj = custs[np.argsort(cost[:, custs], axis=1)].astype(np.int32)
-    ruin_recreate(fd, s, best, new_scratch(fd), adj, custs, 400, 2.0, 0.05, 5.0, 4, 0.01, 3)
+    ruin_recreate(fd, s, best, new_scratch(fd), adj, custs, 400, 2.0, 0.05, 5.0, 4, 0.01, 3, 0.0, 1.0)
     for sol in (s, best):
         copy_sol(sol, check)
         recount(fd, check)
