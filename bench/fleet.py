@@ -44,7 +44,7 @@ from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.fleet import rerouted
+from service.planning.fleet import REROUTE_ROUNDS, rerouted
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute, leg_arcs, report
 
@@ -387,7 +387,8 @@ def main(argv: list[str] | None = None) -> None:
                    help=f"instance seeds (report: {REPORT_SEEDS}; tune on {TUNING_SEEDS})")
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--blind-seconds", type=float, default=30.0)
-    p.add_argument("--reroute-rounds", type=int, default=5, help="best-response sweeps over PyVRP's legs")
+    p.add_argument("--reroute-rounds", type=int, default=REROUTE_ROUNDS,
+                   help="best-response sweeps over PyVRP's legs (default: as many as the service's)")
     p.add_argument("--no-stop", action="store_true", help="the service with stop_when_converged false")
     p.add_argument("--seed", type=int, default=1, help="solver seed")
     p.add_argument("--json")

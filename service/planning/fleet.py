@@ -39,6 +39,10 @@ from service.planning.report import PlannedRoute, place_attributes
 from service.planning.underway import Underway, first_stops, fixed_load, prefix_distance
 
 _EPS = 1e-9
+# Best-response sweeps over a plan's legs at most; they end as soon as one changes no leg,
+# so a plan that settles sooner pays nothing more. Three (as before) left one warehouse
+# plan in ten of the tuning seeds 0.6% above where its legs settle (tight-k30 seed 2).
+REROUTE_ROUNDS = 10
 _MAX_LEG_TIME = 1e12  # as the schema bounds windows: a route's sums of times stay exact
 
 
@@ -313,7 +317,7 @@ class LegClock:
 
 
 def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float],
-             deadline: float = np.inf, rounds: int = 3,
+             deadline: float = np.inf, rounds: int = REROUTE_ROUNDS,
              clock: LegClock | None = None) -> tuple[float, list[PlannedRoute], np.ndarray]:
     """A plan with its legs re-routed (:func:`reroute_legs`): its cost, its routes with their
     arcs, and its traversals per chain."""
@@ -336,7 +340,7 @@ def reroute_legs(
     routes: list[PlannedRoute],
     max_distance: list[float],
     deadline: float = np.inf,
-    rounds: int = 3,
+    rounds: int = REROUTE_ROUNDS,
     clock: LegClock | None = None,
 ) -> list[list[np.ndarray]] | None:
     """Give each leg its cheapest path through the graph given the other routes' flow.
