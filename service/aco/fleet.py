@@ -29,6 +29,7 @@ from service.aco.routes import (
     plan_cost,
     recount,
     set_routes,
+    take,
 )
 from service.aco.stop import StoppingCriterion, count_work, progress
 
@@ -170,7 +171,7 @@ def solve_fleet(
     if data.soft[0] or data.chg_w[0] > 0:
         descend = _kept_if_better(descend, new_sol(data))
     ants = [new_sol(data) for _ in range(params.n_ants)]
-    cur = new_sol(data)
+    cur = new_sol(data, by_position=True)  # the annealing's
     best = new_sol(data)
     scratch = new_scratch(data)
 
@@ -185,7 +186,7 @@ def solve_fleet(
         set_routes(data, best, initial)
         if paired:  # an order's pick left without its drop may have made a route late or full
             drop_late_orders(data, best)
-        copy_sol(best, cur)
+        take(data, best, cur)
         have_best = True
     stale = iteration = 0
     pace = _Pace()
@@ -207,7 +208,7 @@ def solve_fleet(
         t_ants = time.perf_counter() - t_ants
         it_best = ants[0]
         if not have_best or _ordered(it_best) < _ordered(cur):
-            copy_sol(it_best, cur)
+            take(data, it_best, cur)
         if not have_best or _ordered(it_best) < _ordered(best):
             copy_sol(it_best, best)
             have_best = True

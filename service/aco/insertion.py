@@ -109,10 +109,27 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     pinned = d.pin[lx]
+    # Where only the legs' cost and distance price a position, the scan reads the route's
+    # arrays by position; the same sums in the same order, so the same answer.
+    plain = not (timed or paired or soft or changing) and s.at.shape[1] > 1
     for r in range(d.v_cap.shape[0]):
         if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)) or (pinned >= 0 and r != pinned):
             continue
         limited = d.v_maxdist[r] < np.inf
+        if plain:
+            for i in range(s.rlen[r] + 1):
+                gap -= 1
+                if gap < 0:
+                    gap = blink_gap(log_keep)
+                    continue
+                la = s.at_loc[r, i]
+                lb = s.at_loc[r, i + 1]
+                delta = d.cost[la, lx] + d.cost[lx, lb] - s.arc[r, i]
+                if delta < best_delta and (
+                        not limited or dist_ok(d, s, r, d.dist[la, lx] + d.dist[lx, lb] - d.dist[la, lb])):
+                    best_delta = delta
+                    best = s.at[r, i]
+            continue
         a = m + 2 * r
         end = a + 1
         h0 = 0.0

@@ -90,6 +90,14 @@ class Sol(NamedTuple):
     tl: np.ndarray  # (V,) latest service start at the node that keeps the rest on time
     cm: np.ndarray  # (V, 3) most on board from the node to its route's end (problems with transport orders)
     tails: np.ndarray  # (V,) int32 scratch of a route's order count against its baseline (change penalty)
+    # Each route as arrays by position (0: its start sentinel, rlen + 1: its end), kept by
+    # the refreshes beside the links, in the annealing's solution only (K x L each: the
+    # ants' would cost as much again per ant): an insertion scan reads them in order
+    # instead of chasing links, twice as fast per position (bench/RESULTS.md). (1, 1) where
+    # a solution has none.
+    at: np.ndarray  # (K, L) int32 the node at each position
+    at_loc: np.ndarray  # (K, L) int32 ... its place
+    arc: np.ndarray  # (K, L) float64 cost of the leg from each position to the next
 
 
 def make_data(
@@ -280,9 +288,16 @@ def new_scratch(data: FleetData) -> Scratch:
     )
 
 
-def new_sol(data: FleetData) -> Sol:
-    """An empty solution: every route S_r -> E_r, no customer served."""
+def route_slots(data: FleetData) -> int:
+    """Positions a route may take: every customer (a drop is one too) and its two sentinels."""
+    return int((data.priority > 0).sum()) + 2
+
+
+def new_sol(data: FleetData, by_position: bool = False) -> Sol:
+    """An empty solution: every route S_r -> E_r, no customer served; ``by_position``: with
+    its routes' arrays by position too (the one a ruin-and-recreate chain searches from)."""
     m, k = data.cost.shape[0], data.v_cap.shape[0]
+    by_position = (k, route_slots(data)) if by_position else (1, 1)
     v = m + 2 * k
     s = Sol(
         succ=np.full(v, -1, np.int32), pred=np.full(v, -1, np.int32), route=np.full(v, -1, np.int32),
@@ -293,6 +308,7 @@ def new_sol(data: FleetData) -> Sol:
         ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
         cm=np.zeros((v if data.paired[0] else 1, 3)),
         tails=np.zeros(v if data.chg_w[0] > 0 else 1, np.int32),
+        at=np.zeros(by_position, np.int32), at_loc=np.zeros(by_position, np.int32), arc=np.zeros(by_position),
     )
     clear(data, s)
     return s
@@ -336,6 +352,9 @@ def refresh(d, s, r):  # pragma: no cover
     """Recompute route r's prefix sums and totals from its links."""
     x = d.cost.shape[0] + 2 * r
     s.pos[x] = 0
+    if s.at.shape[1] > 1:
+        s.at[r, 0] = x
+        s.at_loc[r, 0] = d.loc[x]
     s.cl[x, 0] = d.v_load0[r, 0]
     s.cl[x, 1] = d.v_load0[r, 1]
     s.cl[x, 2] = d.v_load0[r, 2]
@@ -354,6 +373,7 @@ def refresh_from(d, s, r, x):  # pragma: no cover
     depend on the whole route and are recomputed whole."""
     end = d.cost.shape[0] + 2 * r + 1
     k = s.pos[x]
+    by_position = s.at.shape[1] > 1
     while x != end:
         y = s.succ[x]
         k += 1
@@ -361,6 +381,10 @@ def refresh_from(d, s, r, x):  # pragma: no cover
         ly = d.loc[y]
         s.pos[y] = k
         s.route[y] = r
+        if by_position:
+            s.at[r, k] = y
+            s.at_loc[r, k] = ly
+            s.arc[r, k - 1] = d.cost[lx, ly]
         for q in range(3):
             s.cl[y, q] = s.cl[x, q] + d.demand[ly, q]
         s.cd[y] = s.cd[x] + d.dist[lx, ly]
@@ -620,6 +644,30 @@ def copy_sol(src, dst):  # pragma: no cover
     _copy(src.ts, dst.ts)
     _copy(src.tl, dst.tl)
     _copy(src.cm, dst.cm)
+    if dst.at.shape[1] > 1 and src.at.shape == dst.at.shape:
+        for r in range(src.rlen.shape[0]):  # the positions in use only
+            for i in range(src.rlen[r] + 2):
+                dst.at[r, i] = src.at[r, i]
+                dst.at_loc[r, i] = src.at_loc[r, i]
+                dst.arc[r, i] = src.arc[r, i]
+
+
+@kernel
+def take(d, src, dst):  # pragma: no cover
+    """dst := src, and dst's arrays by position from its links where src has none (the
+    links and sums are the same; only the arrays are written)."""
+    copy_sol(src, dst)
+    if dst.at.shape[1] == 1 or src.at.shape == dst.at.shape:
+        return
+    m = d.cost.shape[0]
+    for r in range(dst.rlen.shape[0]):
+        y = m + 2 * r
+        for i in range(dst.rlen[r] + 2):
+            dst.at[r, i] = y
+            dst.at_loc[r, i] = d.loc[y]
+            if i > 0:
+                dst.arc[r, i - 1] = d.cost[d.loc[dst.at[r, i - 1]], d.loc[y]]
+            y = dst.succ[y]
 
 
 @kernel

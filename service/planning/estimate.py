@@ -29,6 +29,9 @@ _S_PER_PAIR_METRIC = 1e-8
 _B_PER_PAIR = 10 * 8
 _B_PER_TREE_NODE = 4
 _B_PER_REPORT_EDGE = 700
+# ... per AGV and place: the annealing's solution keeps each route by position (int32 node,
+# int32 place, float64 leg cost per slot).
+_B_PER_ROUTE_SLOT = 16
 
 
 @dataclass(frozen=True)
@@ -50,10 +53,11 @@ def estimate(request: PlanRequest) -> Estimate:
             elif where is not None:
                 terminals.add((where.x, where.y, where.z) if isinstance(where, Point) else where)
     places = 1 + len(request.cargo) + len(terminals) + sum(c.deliver_to is not None for c in request.cargo)
+    routes = _B_PER_ROUTE_SLOT * len(request.agvs or []) * places
     wh = request.warehouse
     if wh is None:
         seconds = _S_PER_PAIR_METRIC * places * places
-        memory = _B_PER_PAIR * places * places + _B_PER_REPORT_EDGE * places
+        memory = _B_PER_PAIR * places * places + _B_PER_REPORT_EDGE * places + routes
         return Estimate(places, 0, 0, seconds, memory / 2**20)
     index = {n.id: k for k, n in enumerate(wh.nodes)}
     n = len(wh.nodes)
@@ -70,5 +74,6 @@ def estimate(request: PlanRequest) -> Estimate:
     seconds = _S_PER_STEP * steps + _S_PER_EDGE * m + _S_PER_PAIR * places * places
     # Report: a leg crosses about sqrt(n) edges of a grid-like warehouse between stops.
     report_edges = places * max(1.0, math.sqrt(n) / 2)
-    memory = _B_PER_PAIR * places * places + _B_PER_TREE_NODE * places * kept + _B_PER_REPORT_EDGE * report_edges
+    memory = (_B_PER_PAIR * places * places + _B_PER_TREE_NODE * places * kept + _B_PER_REPORT_EDGE * report_edges
+              + routes)
     return Estimate(places, kept, arcs, seconds, memory / 2**20)

@@ -10,7 +10,7 @@ import pytest
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, _customer_lists, solve_fleet
 from service.aco.route_search import construct, local_search, ruin_recreate
-from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount
+from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount, take
 from service.domain.cost import expert_heuristic
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
@@ -117,6 +117,41 @@ def test_kept_sums_match_a_recount_and_the_report(congested, split_rate):
         routes = [PlannedRoute(k, [0, *stops, 0]) for k, stops in enumerate(get_routes(data, sol))]
         _, totals = report(problem, blind, routes, [])
         assert totals.cost == pytest.approx(plan_cost(sol), rel=1e-9)
+
+
+@pytest.mark.parametrize("limited", [False, True], ids=["no distance limit", "distance limits"])
+def test_a_chain_on_route_arrays_searches_as_on_the_links(congested, limited):
+    """The annealing's solution keeps its routes as arrays by position for the insertion
+    scan: the same chain from the same seed takes the same steps as on the links alone,
+    and the arrays it ends with are its routes."""
+    req, problem, data = congested
+    custs = np.flatnonzero(data.priority > 0).astype(np.int32)
+    eta_b = expert_heuristic(problem.cost) ** 2
+    cand = _customer_lists(-eta_b, custs, 8)
+    sym = data.cost + data.cost.T
+    adj = custs[np.argsort(sym[:, custs], axis=1, kind="stable")].astype(np.int32)
+    start = new_sol(data)
+    construct(data, start, new_scratch(data), np.ones_like(eta_b), eta_b, cand, custs, 3)
+    recount(data, start)
+    if limited:  # binding for some insertions, kept by the plan the chain starts from
+        data = data._replace(v_maxdist=np.full(data.v_cap.shape[0], 1.05 * float(start.rdist.max())))
+    plans = []
+    for by_position in (False, True):
+        s, best = new_sol(data, by_position=by_position), new_sol(data)
+        take(data, start, s)
+        copy_sol(start, best)
+        ruin_recreate(data, s, best, new_scratch(data), adj, custs, 400, 5.0, 0.5, 8.0, 6, 0.01, 7, 0.5, 0.01)
+        plans.append((s, best))
+    (links, links_best), (arrays, arrays_best) = plans
+    for a, b in ((links, arrays), (links_best, arrays_best)):
+        assert (a.succ == b.succ).all() and plan_cost(a) == plan_cost(b)
+    rebuilt = new_sol(data, by_position=True)
+    take(data, links, rebuilt)  # the arrays from the links alone
+    for r in range(data.v_cap.shape[0]):
+        used = arrays.rlen[r] + 2
+        assert (arrays.at[r, :used] == rebuilt.at[r, :used]).all()
+        assert (arrays.at_loc[r, :used] == data.loc[arrays.at[r, :used]]).all()
+        assert (arrays.arc[r, :used - 1] == rebuilt.arc[r, :used - 1]).all()
 
 
 def test_local_search_never_worsens_and_keeps_capacity(congested):
