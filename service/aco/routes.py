@@ -626,7 +626,8 @@ def _copy(src, dst):  # pragma: no cover
 
 @kernel
 def copy_sol(src, dst):  # pragma: no cover
-    """dst := src."""
+    """dst := src; its arrays by position only from a src that has them (into a solution
+    that has them from one that has not: :func:`take`)."""
     _copy(src.succ, dst.succ)
     _copy(src.pred, dst.pred)
     _copy(src.route, dst.route)
