@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from service.aco.routes import (
-    EPS, arrive, c, change_at, dd, dropped_at, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from, within_cap,
+    EPS, arrive, by_position, c, change_at, dd, dropped_at, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from,
+    within_cap,
 )
 
 
@@ -111,7 +112,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     pinned = d.pin[lx]
     # Where only the legs' cost and distance price a position, the scan reads the route's
     # arrays by position; the same sums in the same order, so the same answer.
-    plain = not (timed or paired or soft or changing) and s.at.shape[1] > 1
+    plain = not (timed or paired or soft or changing) and by_position(s)
     for r in range(d.v_cap.shape[0]):
         if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)) or (pinned >= 0 and r != pinned):
             continue

@@ -297,7 +297,7 @@ def new_sol(data: FleetData, by_position: bool = False) -> Sol:
     """An empty solution: every route S_r -> E_r, no customer served; ``by_position``: with
     its routes' arrays by position too (the one a ruin-and-recreate chain searches from)."""
     m, k = data.cost.shape[0], data.v_cap.shape[0]
-    by_position = (k, route_slots(data)) if by_position else (1, 1)
+    slots = (k, route_slots(data)) if by_position else (1, 1)
     v = m + 2 * k
     s = Sol(
         succ=np.full(v, -1, np.int32), pred=np.full(v, -1, np.int32), route=np.full(v, -1, np.int32),
@@ -308,7 +308,7 @@ def new_sol(data: FleetData, by_position: bool = False) -> Sol:
         ts=np.zeros(v if data.timed[0] else 1), tl=np.zeros(v if data.timed[0] else 1),  # untimed: nothing to copy
         cm=np.zeros((v if data.paired[0] else 1, 3)),
         tails=np.zeros(v if data.chg_w[0] > 0 else 1, np.int32),
-        at=np.zeros(by_position, np.int32), at_loc=np.zeros(by_position, np.int32), arc=np.zeros(by_position),
+        at=np.zeros(slots, np.int32), at_loc=np.zeros(slots, np.int32), arc=np.zeros(slots),
     )
     clear(data, s)
     return s
@@ -347,12 +347,18 @@ def dd(d, a, b):  # pragma: no cover
     return d.dist[d.loc[a], d.loc[b]]
 
 
+@inline
+def by_position(s):  # pragma: no cover
+    """Does solution s keep its routes as arrays by position (Sol.at)?"""
+    return s.at.shape[1] > 1
+
+
 @kernel
 def refresh(d, s, r):  # pragma: no cover
     """Recompute route r's prefix sums and totals from its links."""
     x = d.cost.shape[0] + 2 * r
     s.pos[x] = 0
-    if s.at.shape[1] > 1:
+    if by_position(s):
         s.at[r, 0] = x
         s.at_loc[r, 0] = d.loc[x]
     s.cl[x, 0] = d.v_load0[r, 0]
@@ -373,7 +379,7 @@ def refresh_from(d, s, r, x):  # pragma: no cover
     depend on the whole route and are recomputed whole."""
     end = d.cost.shape[0] + 2 * r + 1
     k = s.pos[x]
-    by_position = s.at.shape[1] > 1
+    positions = by_position(s)
     while x != end:
         y = s.succ[x]
         k += 1
@@ -381,7 +387,7 @@ def refresh_from(d, s, r, x):  # pragma: no cover
         ly = d.loc[y]
         s.pos[y] = k
         s.route[y] = r
-        if by_position:
+        if positions:
             s.at[r, k] = y
             s.at_loc[r, k] = ly
             s.arc[r, k - 1] = d.cost[lx, ly]
@@ -645,7 +651,7 @@ def copy_sol(src, dst):  # pragma: no cover
     _copy(src.ts, dst.ts)
     _copy(src.tl, dst.tl)
     _copy(src.cm, dst.cm)
-    if dst.at.shape[1] > 1 and src.at.shape == dst.at.shape:
+    if by_position(dst) and src.at.shape == dst.at.shape:
         for r in range(src.rlen.shape[0]):  # the positions in use only
             for i in range(src.rlen[r] + 2):
                 dst.at[r, i] = src.at[r, i]
@@ -655,20 +661,12 @@ def copy_sol(src, dst):  # pragma: no cover
 
 @kernel
 def take(d, src, dst):  # pragma: no cover
-    """dst := src, and dst's arrays by position from its links where src has none (the
-    links and sums are the same; only the arrays are written)."""
+    """dst := src, and dst's arrays by position from its links where src has none: each
+    route refreshed, which writes them beside sums that come out the same, bit for bit."""
     copy_sol(src, dst)
-    if dst.at.shape[1] == 1 or src.at.shape == dst.at.shape:
-        return
-    m = d.cost.shape[0]
-    for r in range(dst.rlen.shape[0]):
-        y = m + 2 * r
-        for i in range(dst.rlen[r] + 2):
-            dst.at[r, i] = y
-            dst.at_loc[r, i] = d.loc[y]
-            if i > 0:
-                dst.arc[r, i - 1] = d.cost[d.loc[dst.at[r, i - 1]], d.loc[y]]
-            y = dst.succ[y]
+    if by_position(dst) and not by_position(src):
+        for r in range(dst.rlen.shape[0]):
+            refresh(d, dst, r)
 
 
 @kernel
