@@ -4,7 +4,7 @@
     python -m bench.steps --seconds 5 --runs 3
 
 Each instance's fleet problem on its static leg costs (no congestion phases, no
-re-routing), searched by ``solve_fleet`` with the default settings for ``--seconds``; the
+re-routing; Solomon's and the pallets' with their windows, the pallets' as transport orders), searched by ``solve_fleet`` with the default settings for ``--seconds``; the
 steps it took (the ants' share of the time included) over the wall time, best of
 ``--runs``. The machine's speed moves between runs (a host that takes some of the CPUs'
 time), so compare two versions run by turns on the same machine, not against a table.
@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 
-from bench.families import family_request
+from bench.families import family_request, transport_request
 from bench.fleet import cvrp_request, read_cvrp
+from bench.windows import read_solomon
+from bench.windows import request as solomon_request
 from service.aco.fleet import FleetParams, solve_fleet
 from service.aco.stop import MaxRuntime, MultipleCriteria
 from service.domain.problem import build_problem
@@ -30,6 +32,10 @@ INSTANCES = {
     "X-n411-k19": lambda: cvrp_request(read_cvrp("X-n411-k19"), 1.0, 1),
     "sparse-k8 (seed 9)": lambda: family_request("sparse-k8", 9),
     "tight-k30 (seed 9)": lambda: family_request("tight-k30", 9),
+    # Timed and paired searches: windows checked at every position, orders inserted whole.
+    "Solomon R101": lambda: solomon_request(read_solomon("R101"), 1.0, 1),
+    "Solomon RC208": lambda: solomon_request(read_solomon("RC208"), 1.0, 1),
+    "pallets-k16 (seed 9)": lambda: transport_request("pallets-k16", 9),
 }
 
 

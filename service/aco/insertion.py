@@ -90,6 +90,62 @@ def blink_gap(log_keep):  # pragma: no cover
     return int(np.log(1.0 - np.random.random()) / log_keep)
 
 
+@inline
+def _scan_route(d, s, r, x, best, best_delta, gap, log_keep, arrays, timed, paired, soft, changing):  # pragma: no cover
+    """:func:`best_insertion`'s scan of route r's positions for customer x: the cheapest
+    (node, delta) so far and the blink countdown, carried on."""
+    lx = d.loc[x]
+    w0 = d.demand[lx, 0]
+    w1 = d.demand[lx, 1]
+    w2 = d.demand[lx, 2]
+    pinned = d.pin[lx]
+    limited = d.v_maxdist[r] < np.inf
+    pace = d.v_pace[r]
+    a = d.cost.shape[0] + 2 * r  # the node before position i (walked along the links without arrays)
+    h0 = 0.0
+    h1 = 0.0
+    h2 = 0.0
+    for i in range(s.rlen[r] + 1):
+        if arrays:
+            a = s.at[r, i]
+        if pinned >= 0:
+            # A drop alone: everything up to it carries its order, so the most on board
+            # up to a must fit; past the first node that does not, nothing can.
+            h0 = max(h0, s.cl[a, 0])
+            h1 = max(h1, s.cl[a, 1])
+            h2 = max(h2, s.cl[a, 2])
+            if not within_cap(d, r, h0, h1, h2):
+                break
+        b = -1 if arrays else s.succ[a]
+        gap -= 1
+        if gap < 0:
+            gap = blink_gap(log_keep)
+            a = b
+            continue
+        if arrays:
+            b = s.at[r, i + 1]
+            la = s.at_loc[r, i]
+            lb = s.at_loc[r, i + 1]
+            leg = s.arc[r, i]
+        else:
+            la = d.loc[a]
+            lb = d.loc[b]
+            leg = d.cost[la, lb]
+        delta = d.cost[la, lx] + d.cost[lx, lb] - leg
+        if soft:
+            delta += late_at(d, s.ts[a], a, x, pace)
+        if changing:
+            delta += change_at(d, r, a, x, b)
+        if delta < best_delta and (
+            not limited or dist_ok(d, s, r, d.dist[la, lx] + d.dist[lx, lb] - d.dist[la, lb])
+        ) and (not timed or fits_between(d, s, a, x, b, pace)) and (
+                not paired or room_after(d, s, r, a, w0, w1, w2)):
+            best_delta = delta
+            best = a
+        a = b
+    return best, best_delta, gap
+
+
 @kernel
 def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     """Cheapest feasible node to insert customer x after (-1: none), and its delta.
@@ -110,59 +166,33 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     pinned = d.pin[lx]
-    # Where only the legs' cost and distance price a position, the scan reads the route's
-    # arrays by position; the same sums in the same order, so the same answer.
-    plain = not (timed or paired or soft or changing) and by_position(s)
+    # A solution that keeps its routes as arrays by position (the annealing's) is scanned
+    # along them: independent loads instead of a chain of links. The same nodes in the
+    # same order and the same sums, so the same answer either way. Where only the legs'
+    # cost and distance price a position, a bare loop over the arrays (the fleets' and
+    # CVRP's hot loop; the general scan's flags cost it 2-7%).
+    arrays = by_position(s)
+    plain = arrays and not (timed or paired or soft or changing)
     for r in range(d.v_cap.shape[0]):
         if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)) or (pinned >= 0 and r != pinned):
             continue
-        limited = d.v_maxdist[r] < np.inf
-        if plain:
-            for i in range(s.rlen[r] + 1):
-                gap -= 1
-                if gap < 0:
-                    gap = blink_gap(log_keep)
-                    continue
-                la = s.at_loc[r, i]
-                lb = s.at_loc[r, i + 1]
-                delta = d.cost[la, lx] + d.cost[lx, lb] - s.arc[r, i]
-                if delta < best_delta and (
-                        not limited or dist_ok(d, s, r, d.dist[la, lx] + d.dist[lx, lb] - d.dist[la, lb])):
-                    best_delta = delta
-                    best = s.at[r, i]
+        if not plain:
+            best, best_delta, gap = _scan_route(d, s, r, x, best, best_delta, gap, log_keep,
+                                                arrays, timed, paired, soft, changing)
             continue
-        a = m + 2 * r
-        end = a + 1
-        h0 = 0.0
-        h1 = 0.0
-        h2 = 0.0
-        while a != end:
-            if pinned >= 0:
-                # A drop alone: everything up to it carries its order, so the most on
-                # board up to a must fit; past the first node that does not, nothing can.
-                h0 = max(h0, s.cl[a, 0])
-                h1 = max(h1, s.cl[a, 1])
-                h2 = max(h2, s.cl[a, 2])
-                if not within_cap(d, r, h0, h1, h2):
-                    break
-            b = s.succ[a]
+        limited = d.v_maxdist[r] < np.inf
+        for i in range(s.rlen[r] + 1):
             gap -= 1
             if gap < 0:
                 gap = blink_gap(log_keep)
-                a = b
                 continue
-            delta = c(d, a, x) + c(d, x, b) - c(d, a, b)
-            if soft:
-                delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
-            if changing:
-                delta += change_at(d, r, a, x, b)
+            la = s.at_loc[r, i]
+            lb = s.at_loc[r, i + 1]
+            delta = d.cost[la, lx] + d.cost[lx, lb] - s.arc[r, i]
             if delta < best_delta and (
-                not limited or dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b) - dd(d, a, b))
-            ) and (not timed or fits_between(d, s, a, x, b, d.v_pace[r])) and (
-                    not paired or room_after(d, s, r, a, w0, w1, w2)):
+                    not limited or dist_ok(d, s, r, d.dist[la, lx] + d.dist[lx, lb] - d.dist[la, lb])):
                 best_delta = delta
-                best = a
-            a = b
+                best = s.at[r, i]
     if pinned >= 0 and s.rlen[pinned] == 0:  # its vehicle's empty route, whatever the class
         n_empty = 1
         empties[0] = m + 2 * pinned
