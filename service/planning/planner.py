@@ -51,9 +51,11 @@ _SOLVE_SHARE = 0.97
 _REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
 # A fleet search whose routes congest each other stops at the first share of the limit;
 # re-routing the legs of each phase's plan may go on until the second. One whose routes
-# cannot (no graph, no AGV traffic) re-routes nothing and takes _SOLVE_SHARE.
-_FLEET_SOLVE_SHARE = 0.9
-_FLEET_REROUTE_SHARE = 0.95
+# cannot (no graph, no AGV traffic) re-routes nothing and takes _SOLVE_SHARE. Re-routing
+# a plan took 16 ms at 100 cargo and 28 ms at 300 (a default plan's profile), so 0.9 and
+# 0.95 had left half a second of a 5 s limit unused.
+_FLEET_SOLVE_SHARE = 0.96
+_FLEET_REROUTE_SHARE = 0.98
 # Where in its schedule a fleet search whose routes congest each other starts a new phase
 # on leg costs re-priced by the flows of the plans so far (fleet.CongestionPrices): static
 # costs until 0.2, then eight phases. Tuned on the fleet families' tuning seeds.
