@@ -330,9 +330,16 @@ class Planner:
         plans = initial = warm_start(request, data, moving)  # the baseline, where there is one
         by_iterations = o.time_limit_ms is None and o.iterations is not None  # the same plan on any machine
         phase_clock = _first_cooling(stop, schedule)
+        limit = next(c for c in stop.criteria if isinstance(c, MaxRuntime))
+        longest = 0.0  # the longest re-routing of a phase's plan so far
         for phase, until in enumerate(bounds):
             if until is not None and phase > 0 and phase_clock() >= until:
                 continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
+            if until is None and longest > 0:
+                # The last phase's plan is re-routed after it: the search leaves that the time
+                # the longest re-routing took (a timed plan's checks its windows leg by leg:
+                # 0.1-0.17 s at 200 orders, where an untimed one of 300 cargo takes 0.03 s).
+                limit.seconds = min(limit.seconds, deadline - limit.start - longest)
             phase_stop = stop if until is None else _Phase(stop, phase_clock, until)
             if phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
                 for c in stop.criteria:
@@ -345,7 +352,9 @@ class Planner:
             done += result.iterations
             plans = keep_agvs(data, result.routes, initial)
             if prices is not None:
+                began = time.perf_counter()
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
+                longest = max(longest, time.perf_counter() - began)
                 # Re-routing keeps every service start that was on time on time, and a late route's
                 # legs unless a path makes it on time: its lateness is at most the search's.
                 cost += plan_penalties(data, plans)
