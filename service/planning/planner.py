@@ -337,8 +337,9 @@ class Planner:
                 continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
             if until is None and longest > 0:
                 # The last phase's plan is re-routed after it: the search leaves that the time
-                # the longest re-routing took (a timed plan's checks its windows leg by leg:
-                # 0.1-0.17 s at 200 orders, where an untimed one of 300 cargo takes 0.03 s).
+                # the longest re-routing took before the deadline. A timed plan's re-routing
+                # checks its windows leg by leg: 0.1-0.17 s at 200 orders, against 0.03 s for
+                # an untimed plan of 300 cargo, which fits between the two shares.
                 limit.seconds = min(limit.seconds, deadline - limit.start - longest)
             phase_stop = stop if until is None else _Phase(stop, phase_clock, until)
             if phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
