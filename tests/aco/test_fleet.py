@@ -17,6 +17,7 @@ from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.fleet import fleet_data
 from service.planning.report import PlannedRoute, report
+from tests.aco.chains import chain_on_links_and_arrays
 
 
 def _cvrp(seed: int, n: int = 7, asymmetric: bool = False):
@@ -128,21 +129,12 @@ def test_a_chain_on_route_arrays_searches_as_on_the_links(congested, limited):
     custs = np.flatnonzero(data.priority > 0).astype(np.int32)
     eta_b = expert_heuristic(problem.cost) ** 2
     cand = _customer_lists(-eta_b, custs, 8)
-    sym = data.cost + data.cost.T
-    adj = custs[np.argsort(sym[:, custs], axis=1, kind="stable")].astype(np.int32)
     start = new_sol(data)
     construct(data, start, new_scratch(data), np.ones_like(eta_b), eta_b, cand, custs, 3)
     recount(data, start)
     if limited:  # binding for some insertions, kept by the plan the chain starts from
         data = data._replace(v_maxdist=np.full(data.v_cap.shape[0], 1.05 * float(start.rdist.max())))
-    plans = []
-    for by_position in (False, True):
-        s, best = new_sol(data, by_position=by_position), new_sol(data)
-        take(data, start, s)
-        copy_sol(start, best)
-        ruin_recreate(data, s, best, new_scratch(data), adj, custs, 400, 5.0, 0.5, 8.0, 6, 0.01, 7, 0.5, 0.01)
-        plans.append((s, best))
-    (links, links_best), (arrays, arrays_best) = plans
+    (links, links_best, _), (arrays, arrays_best, _) = chain_on_links_and_arrays(data, start, 400, 8.0, 6)
     for a, b in ((links, arrays), (links_best, arrays_best)):
         assert (a.succ == b.succ).all() and plan_cost(a) == plan_cost(b)
     rebuilt = new_sol(data, by_position=True)

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, solve_fleet
-from service.aco.route_search import ruin_recreate
-from service.aco.routes import copy_sol, make_data, new_scratch, new_sol, plan_cost, set_routes, take
+from service.aco.routes import make_data, new_sol, plan_cost, set_routes
+from tests.aco.chains import chain_on_links_and_arrays
 
 
 def _instance(rng, orders: int, singles: int, k: int, cap: float, timed: bool, carried: int = 0):
@@ -178,22 +178,11 @@ def test_a_chain_on_route_arrays_searches_as_on_the_links(orders, singles, timed
     steps as on the links alone."""
     data = _instance(np.random.default_rng(5), orders, singles, 4, 14.0, timed, carried)
     # One ant's plan, no descent: a start the chain improves on.
-    start = solve_fleet(data, None, FleetParams(chain=0, n_ants=1, local_search=False), MaxIterations(1), seed=1,
-                        timed_chain=False)
-    custs = np.flatnonzero(data.priority > 0).astype(np.int32)
-    sym = data.cost + data.cost.T
-    adj = custs[np.argsort(sym[:, custs], axis=1, kind="stable")].astype(np.int32)
-    plans = []
-    for by_position in (False, True):
-        first = new_sol(data)
-        set_routes(data, first, start.routes)
-        s, best = new_sol(data, by_position=by_position), new_sol(data)
-        take(data, first, s)
-        copy_sol(first, best)
-        improved = ruin_recreate(data, s, best, new_scratch(data), adj, custs, 300, 5.0, 0.5, 6.0, 4, 0.01, 7,
-                                 0.5, 0.01)
-        plans.append((s, best, improved))
-    (links, links_best, n_links), (arrays, arrays_best, n_arrays) = plans
+    result = solve_fleet(data, None, FleetParams(chain=0, n_ants=1, local_search=False), MaxIterations(1), seed=1,
+                         timed_chain=False)
+    start = new_sol(data)
+    set_routes(data, start, result.routes)
+    (links, links_best, n_links), (arrays, arrays_best, n_arrays) = chain_on_links_and_arrays(data, start, 300, 6.0, 4)
     assert n_links == n_arrays > 0  # the chain found better plans, the same ones
     for a, b in ((links, arrays), (links_best, arrays_best)):
         assert (a.succ == b.succ).all() and plan_cost(a) == plan_cost(b)
