@@ -4,7 +4,8 @@
     python -m bench.steps --seconds 5 --runs 3
 
 Each instance's fleet problem on its static leg costs (no congestion phases, no
-re-routing; Solomon's and the pallets' with their windows, the pallets' as transport orders), searched by ``solve_fleet`` with the default settings for ``--seconds``; the
+re-routing; Solomon's and the pallets' with their windows, the pallets' as transport
+orders), searched by ``solve_fleet`` with the default settings for ``--seconds``; the
 steps it took (the ants' share of the time included) over the wall time, best of
 ``--runs``. The machine's speed moves between runs (a host that takes some of the CPUs'
 time), so compare two versions run by turns on the same machine, not against a table.

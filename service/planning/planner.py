@@ -336,8 +336,8 @@ class Planner:
             if until is not None and phase > 0 and phase_clock() >= until:
                 continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
             if until is None and longest > 0:
-                # The last phase's plan is re-routed after it: the search leaves that the time
-                # the longest re-routing took before the deadline. A timed plan's re-routing
+                # The last phase's plan is re-routed after it, so its search ends the longest
+                # re-routing so far before the re-routing deadline. A timed plan's re-routing
                 # checks its windows leg by leg: 0.1-0.17 s at 200 orders, against 0.03 s for
                 # an untimed plan of 300 cargo, which fits between the two shares.
                 limit.seconds = min(limit.seconds, deadline - limit.start - longest)
