@@ -167,6 +167,13 @@ class Agv(_Strict):
             raise ValueError("give start or position (where an AGV under way is now), not both")
         return self
 
+    @model_validator(mode="after")
+    def _available_in_shift(self) -> Agv:
+        end = self.shift.end if self.shift is not None else None
+        if self.available_at is not None and end is not None and self.available_at > end:
+            raise ValueError(f"available_at ({self.available_at:g}) is after its shift's end ({end:g})")
+        return self
+
 
 class MatrixInput(_Strict):
     """Leg figures given directly, over the depot then the cargo in request order."""

@@ -180,11 +180,13 @@ class _Clock:
         if moving is not None:
             for k, stops in enumerate(moving.committed):
                 if stops:
-                    self.shift[k, 0] = self._leaves(int(problem.agv_start[k]), stops, self.shift[k, 0], k)
+                    self.shift[k, 0] = self._leaves(int(problem.agv_start[k]), stops, self.shift[k, 0], k,
+                                                    int(problem.agv_end[k]))
 
-    def _leaves(self, place: int, stops: list[int], t: float, k: int) -> float:
+    def _leaves(self, place: int, stops: list[int], t: float, k: int, end: int) -> float:
         """When AGV k leaves the last of its committed stops, served in order from ``place``
-        at time t; a committed stop it cannot reach in its window is a 422."""
+        at time t; a committed stop it cannot reach in its window, or after which it
+        cannot be back at ``end`` before its shift ends, is a 422."""
         for p in stops:
             t = max(self.ready[p], t + self.pace[k] * self.time[place, p])
             if t > self.due[p] + _EPS:
@@ -192,6 +194,9 @@ class _Clock:
                                      "their windows, in that order", f"agvs[{k}].committed")
             t += self.service[p]
             place = p
+        if t + self.pace[k] * self.time[place, end] > self.shift[k, 1] + _EPS:
+            raise InvalidRequest("committed_late", f"AGV {k} cannot serve its committed stops and be back at its "
+                                 "end before its shift ends", f"agvs[{k}].committed")
         return t
 
     def alone(self, start: np.ndarray, end: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -78,6 +78,8 @@ def test_a_fleet_under_way_plans_the_rest(planner):
     ({"on_board": ["p1"], "committed": ["p3"], "capacity": {"weight": 12}}, "over_capacity", "agvs[0].committed"),
     ({"on_board": ["p1", "p3"], "capacity": {"items": 1}}, "over_capacity", "agvs[0].on_board"),
     ({"committed": ["p3", "p4"], "max_distance": 3}, "over_max_distance", "agvs[0].committed"),
+    # Served in time, but not back at its end before the shift ends (was a 500).
+    ({"committed": ["p3"], "shift": {"start": 0, "end": 1}}, "committed_late", "agvs[0].committed"),
 ])
 def test_what_cannot_be_kept_is_a_422_naming_the_field(planner, agv, code, field):
     with pytest.raises(InvalidRequest) as err:
@@ -172,8 +174,9 @@ def test_an_agv_on_a_one_way_edge_drives_it_its_way(client):
     ({"position": {"edge": ["a", "b"], "offset": 2.0}}, "agvs[0].position.offset"),
     ({"position": {"edge": ["a", "h"], "offset": 0.0}}, "agvs[0].position.edge"),
     ({"position": "a", "start": "a"}, "agvs[0]"),
+    ({"available_at": 50, "shift": {"start": 0, "end": 10}}, "agvs[0]"),  # was a 500
 ])
-def test_bad_positions_are_a_422_naming_the_field(client, agv, field):
+def test_bad_positions_and_availability_are_a_422_naming_the_field(client, agv, field):
     body = tiny_request()
     body["agvs"] = [{"id": "x", **agv}]
     r = client.post("/v1/plans", json=body)
