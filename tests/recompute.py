@@ -97,8 +97,10 @@ def check_plan(req: dict, resp: dict) -> None:
             order = cargo[cid].get("deliver_to") is not None
             assert times == (2 if order and cid not in carried else 1), f"{cid!r}: pick (and drop) once"
             assert cid not in carried or order, f"{cid!r} on board is visited only if it is a transport order"
-    if not fleet:
-        assert len(resp["routes"]) == 1 and resp["routes"][0]["agv"] == 0 and not left
+    if not fleet:  # one AGV, 0, that drives only if it serves something; only windows leave cargo out
+        assert [r["agv"] for r in resp["routes"]] == ([0] if served else [])
+        windows = any(c.get("window") or c.get("deliver_window") for c in req["cargo"])
+        assert not left or windows and {u["reason"] for u in resp["unassigned"]} <= {"time_window", "fleet_capacity"}
     assert len({r["agv"] for r in resp["routes"]}) == len(resp["routes"]), "one route per AGV"
 
     def terminal(route: dict, which: str):

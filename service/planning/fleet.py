@@ -178,8 +178,9 @@ class _Clock:
         self.pace = timing.paces(request)
         self.n = problem.n
         if moving is not None:
+            drives = moving.moving() | np.array([isinstance(a.position, EdgePosition) for a in request.agvs])
             for k, stops in enumerate(moving.committed):
-                if stops:
+                if stops or drives[k] and not moving.carrying[k]:  # to its end, whatever the plan adds
                     self.shift[k, 0] = self._leaves(int(problem.agv_start[k]), stops, self.shift[k, 0], k,
                                                     int(problem.agv_end[k]))
 
@@ -195,8 +196,11 @@ class _Clock:
             t += self.service[p]
             place = p
         if t + self.pace[k] * self.time[place, end] > self.shift[k, 1] + _EPS:
-            raise InvalidRequest("committed_late", f"AGV {k} cannot serve its committed stops and be back at its "
-                                 "end before its shift ends", f"agvs[{k}].committed")
+            if stops:
+                raise InvalidRequest("committed_late", f"AGV {k} cannot serve its committed stops and be back "
+                                     "at its end before its shift ends", f"agvs[{k}].committed")
+            raise InvalidRequest("shift_too_short", f"AGV {k} cannot drive from its position to its end "
+                                 "before its shift ends", f"agvs[{k}].shift")
         return t
 
     def alone(self, start: np.ndarray, end: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

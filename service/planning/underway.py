@@ -9,7 +9,8 @@ in that order: a frozen prefix the plan keeps and only appends to. The search pl
 rest as if the AGV started at its last committed stop with the capacity and the distance
 left (see :func:`service.planning.fleet.fleet_data`); the reported route is the whole
 one. What cannot be kept (cargo named twice, a prefix over the AGV's capacity or
-``max_distance``, or out of its reach) is a 422 naming the field, never a silent change.
+``max_distance``, or out of its reach; the way to its end of an AGV that must drive there,
+beyond its ``max_distance``) is a 422 naming the field, never a silent change.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from scipy.optimize import linear_sum_assignment
 
 from service.domain.errors import InvalidRequest
 from service.domain.problem import Problem
-from service.domain.schemas import PlanRequest
+from service.domain.schemas import EdgePosition, PlanRequest
 
 
 @dataclass(frozen=True)
@@ -107,16 +108,22 @@ def _check_prefixes(problem: Problem, request: PlanRequest, u: Underway) -> None
                 name = ("weight", "size", "items")[dim]
                 raise InvalidRequest("over_capacity", f"its on-board and committed cargo come to {have:g} of "
                                      f"{name}, over its capacity of {limit:g}", f"agvs[{k}].{what}")
-        if not u.committed[k]:
-            continue
+        if not (u.committed[k] or u.on_board[k] or isinstance(agv.position, EdgePosition)):
+            continue  # at rest and empty: it drives only if the plan gives it stops
+        if not u.committed[k] and u.carrying[k]:
+            continue  # its drops come before its end: the search checks that route (undeliverable)
+        # It drives to its end whatever the plan adds: through its committed stops, or with
+        # its cargo on board, or off the edge it is on.
+        what = "committed" if u.committed[k] else ("on_board" if u.on_board[k] else "position")
+        driven = "its committed stops, in that order," if u.committed[k] else "its way"
         seq = [int(problem.agv_start[k]), *u.committed[k], int(problem.agv_end[k])]
         legs = [problem.distance[a, b] for a, b in zip(seq[:-1], seq[1:])]
         if not np.isfinite(legs).all():
-            raise InvalidRequest("unreachable", "its committed stops cannot be driven in that order from its "
-                                 "position to its end", f"agvs[{k}].committed")
+            raise InvalidRequest("unreachable", f"it cannot drive {driven} from its position to its end",
+                                 f"agvs[{k}].{what}")
         if agv.max_distance is not None and sum(legs) > agv.max_distance + 1e-9:
-            raise InvalidRequest("over_max_distance", f"its committed stops alone take {sum(legs):g}, over its "
-                                 f"max_distance of {agv.max_distance:g}", f"agvs[{k}].committed")
+            raise InvalidRequest("over_max_distance", f"driving {driven} from its position to its end takes "
+                                 f"{sum(legs):g}, over its max_distance of {agv.max_distance:g}", f"agvs[{k}].{what}")
 
 
 # ---------------------------------------------------------------- the baseline plan

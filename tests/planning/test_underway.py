@@ -80,6 +80,11 @@ def test_a_fleet_under_way_plans_the_rest(planner):
     ({"committed": ["p3", "p4"], "max_distance": 3}, "over_max_distance", "agvs[0].committed"),
     # Served in time, but not back at its end before the shift ends (was a 500).
     ({"committed": ["p3"], "shift": {"start": 0, "end": 1}}, "committed_late", "agvs[0].committed"),
+    # Cargo on board rides to its end: a way there beyond max_distance or the shift (were a 500
+    # and a plan over its max_distance).
+    ({"start": "e", "end": "h", "on_board": ["p1"], "max_distance": 1}, "over_max_distance", "agvs[0].on_board"),
+    ({"start": "e", "end": "h", "on_board": ["p1"], "shift": {"start": 0, "end": 1}}, "shift_too_short",
+     "agvs[0].shift"),
 ])
 def test_what_cannot_be_kept_is_a_422_naming_the_field(planner, agv, code, field):
     with pytest.raises(InvalidRequest) as err:
