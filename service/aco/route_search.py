@@ -41,7 +41,11 @@ from service.aco.routes import (
     walk,
     within_cap,
 )
-from service.aco.insertion import best_insertion, best_order_insertion, insert, insert_order, remove
+from service.aco.insertion import best_insertion, best_order_insertion, blink_gap, insert, insert_order, remove
+
+# Unserved customers beyond the removed ones from which a recreate draws its order from a
+# heap instead of sorting them all (see ruin_recreate).
+_LAZY_FROM = 32
 
 # ------------------------------------------------------------------ moves
 
@@ -437,6 +441,25 @@ def _try_pair(d, s, u, v):  # pragma: no cover
     return False
 
 
+@inline
+def _most_room(d, s, room):  # pragma: no cover
+    """room[j]: the most any route has left of capacity dimension j."""
+    room[:] = -np.inf
+    for r in range(d.v_cap.shape[0]):
+        for j in range(3):
+            room[j] = max(room[j], d.v_cap[r, j] - s.load[r, j])
+
+
+@inline
+def _fits_nowhere(d, room, w):  # pragma: no cover
+    """Is a demand w (3,) beyond every route's room in some dimension? Clear of
+    :func:`fits`'s rounding by a margin: where it says yes, fits says no on every route."""
+    for j in range(3):
+        if w[j] > room[j] + 2.0 * EPS + 1e-9 * (1.0 + abs(room[j]) + w[j]):
+            return True
+    return False
+
+
 @kernel
 def _empty_routes(d, s, x):  # pragma: no cover
     """x.empties[:count]: start sentinels of one empty route per vehicle class."""
@@ -554,9 +577,9 @@ def _route_ok(d, s, r):  # pragma: no cover
 
 
 @kernel
-def _sort_for_recreate(d, pending, keys, np_, how):  # pragma: no cover
-    """SISR's orders: random, largest demand, farthest from / nearest to place 0;
-    higher priority always first. In place (a shell sort: no allocation)."""
+def _recreate_keys(d, pending, keys, np_, how):  # pragma: no cover
+    """SISR's orders as sort keys: random, largest demand, farthest from / nearest to
+    place 0; higher priority always first."""
     for q in range(np_):
         lx = d.loc[pending[q]]
         if how == 0:
@@ -568,19 +591,66 @@ def _sort_for_recreate(d, pending, keys, np_, how):  # pragma: no cover
         else:
             key = d.cost[0, lx]
         keys[q] = key - 1e12 * d.priority[lx]
-    gap = np_ // 2
+
+
+@kernel
+def _shell_sort(keys, items, n):  # pragma: no cover
+    """items[:n] by increasing keys, in place (no allocation)."""
+    gap = n // 2
     while gap > 0:
-        for i in range(gap, np_):
+        for i in range(gap, n):
             k = keys[i]
-            p = pending[i]
+            p = items[i]
             j = i
             while j >= gap and keys[j - gap] > k:
                 keys[j] = keys[j - gap]
-                pending[j] = pending[j - gap]
+                items[j] = items[j - gap]
                 j -= gap
             keys[j] = k
-            pending[j] = p
+            items[j] = p
         gap //= 2
+
+
+@inline
+def _sift_down(keys, items, i, n):  # pragma: no cover
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            return
+        if c + 1 < n and keys[c + 1] < keys[c]:
+            c += 1
+        if keys[c] >= keys[i]:
+            return
+        keys[i], keys[c] = keys[c], keys[i]
+        items[i], items[c] = items[c], items[i]
+        i = c
+
+
+@kernel
+def _heapify(keys, items, n):  # pragma: no cover
+    """items[:n] as a binary min-heap on keys."""
+    for i in range(n // 2 - 1, -1, -1):
+        _sift_down(keys, items, i, n)
+
+
+@inline
+def _heap_pop(keys, items, n):  # pragma: no cover
+    """The least of the heap items[:n]; it moves to items[n - 1], the heap to items[:n - 1]."""
+    top = items[0]
+    keys[0], keys[n - 1] = keys[n - 1], keys[0]
+    items[0], items[n - 1] = items[n - 1], top
+    _sift_down(keys, items, 0, n - 1)
+    return top
+
+
+@kernel
+def _least_demand(d, pending, n, least):  # pragma: no cover
+    """least[j]: the least demand of dimension j among pending[:n]."""
+    least[:] = np.inf
+    for q in range(n):
+        lx = d.loc[pending[q]]
+        for j in range(3):
+            least[j] = min(least[j], d.demand[lx, j])
 
 
 @kernel
@@ -763,12 +833,32 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         np_ = _dedupe(pending, removed, np_, x.mark)
         r_ = np.random.random() * 11.0
         how = 0 if r_ < 4 else (1 if r_ < 8 else (2 if r_ < 10 else 3))
-        _sort_for_recreate(d, pending, x.keys, np_, how)
+        _recreate_keys(d, pending, x.keys, np_, how)
+        # Where the fleet is full, most of the unserved fit no route: a step of a 300-order
+        # re-plan on 30 AGVs sorted 190 pending customers to insert about ten (72 us a step
+        # against 8 on a fleet that serves all). With many unserved the order is drawn
+        # lazily from a heap and ends once no route has room for any customer left; a
+        # step with few sorts them, as before.
+        lazy = not paired and np_ - removed >= _LAZY_FROM
+        if lazy:
+            _heapify(x.keys, pending, np_)
+            _least_demand(d, pending, np_, x.least)
+        else:
+            _shell_sort(x.keys, pending, np_)
         n_empty = _empty_routes(d, s, x)
+        if not paired:
+            _most_room(d, s, x.room)
+        log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
         for q in range(np_):
-            z = pending[q]
+            if lazy:
+                z = _heap_pop(x.keys, pending, np_ - q)  # to pending[np_ - q - 1]: the set stays for _undo
+            else:
+                z = pending[q]
             if d.pck[z] >= 0:
                 continue  # a drop goes in with its pick
+            if not paired and _fits_nowhere(d, x.room, d.demand[d.loc[z]]):
+                blink_gap(log_keep)  # as best_insertion would: the same random stream
+                continue
             if d.dlv[z] >= 0:
                 a, b, _delta = best_order_insertion(d, s, z, blink, n_empty, x.empties)
             else:
@@ -785,6 +875,10 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 insert(d, s, z, a)
             if opened:  # the empty routes' list changes only when one of them is taken
                 n_empty = _empty_routes(d, s, x)
+            if not paired:
+                _most_room(d, s, x.room)
+                if lazy and _fits_nowhere(d, x.room, x.least):
+                    break  # nothing left fits anywhere
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False

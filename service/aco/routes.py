@@ -274,6 +274,8 @@ class Scratch(NamedTuple):
     trail: np.ndarray  # (K,) int32 ... in the order they were first changed
     seq: np.ndarray  # (V,) int32 their nodes before the change, route after route
     seq_at: np.ndarray  # (K + 1,) int32 where each touched route's nodes start in seq
+    room: np.ndarray  # (3,) float64: the most room any route has left, per capacity dimension
+    least: np.ndarray  # (3,) float64: the least demand of a recreate's customers, per dimension
 
 
 def new_scratch(data: FleetData) -> Scratch:
@@ -284,7 +286,7 @@ def new_scratch(data: FleetData) -> Scratch:
         pending=np.zeros(2 * m, np.int32), keys=np.zeros(2 * m), mark=np.zeros(v, np.bool_),
         w=np.zeros(2 * m + 16),
         touched=np.zeros(k, np.bool_), trail=np.zeros(k, np.int32), seq=np.zeros(v, np.int32),
-        seq_at=np.zeros(k + 1, np.int32),
+        seq_at=np.zeros(k + 1, np.int32), room=np.zeros(3), least=np.zeros(3),
     )
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, _customer_lists, solve_fleet
-from service.aco.route_search import construct, local_search, ruin_recreate
+from service.aco.route_search import _heap_pop, _heapify, construct, local_search, ruin_recreate
 from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount, take
 from service.domain.cost import expert_heuristic
 from service.domain.problem import build_problem
@@ -88,6 +88,51 @@ def congested():
     problem = build_problem(req)
     data, _ = fleet_data(problem, req)
     return req, problem, data
+
+
+def test_the_recreate_heap_yields_by_increasing_key_and_keeps_the_set():
+    rng = np.random.default_rng(3)
+    keys = rng.random(57)
+    items = np.arange(57, dtype=np.int32)
+    want = np.argsort(keys)
+    _heapify(keys, items, 57)
+    got = [_heap_pop(keys, items, 57 - q) for q in range(57)]
+    assert got == want.tolist()
+    assert sorted(items.tolist()) == list(range(57))  # every item still there for the undo
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_a_full_fleet_recreates_until_nothing_fits(seed):
+    """A fleet that cannot carry its wave (80 customers, 3 vehicles of 10: about a sixth
+    fit). Such a step's recreate draws its order from a heap and ends once no route has
+    room for any customer left. The chain keeps capacities and its sums, and no customer
+    it leaves unserved fits any route."""
+    rng = np.random.default_rng(seed)
+    n, k = 80, 3
+    xy = rng.random((n + 1, 2)) * 10
+    cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
+    demand = np.zeros((n + 1, 3))
+    demand[1:, 0] = rng.integers(1, 6, n)
+    demand[1:, 2] = 1
+    cap = np.full((k, 3), np.inf)
+    cap[:, 0] = 10
+    data = make_data(cost, cost, demand, np.r_[0.0, np.ones(n)], np.zeros(k, np.int32), np.zeros(k, np.int32),
+                     cap, np.full(k, np.inf))
+    custs = np.arange(1, n + 1, dtype=np.int32)
+    adj = custs[np.argsort(cost[:, 1:], axis=1, kind="stable")].astype(np.int32)
+    s, best, check = new_sol(data, by_position=True), new_sol(data), new_sol(data)
+    x = new_scratch(data)
+    ruin_recreate(data, s, best, x, adj, custs, 400, 3.0, 0.3, 6.0, 6, 0.01, seed, 0.5, 0.01)
+    for sol in (s, best):
+        assert (sol.load <= data.v_cap + 1e-9).all()
+        copy_sol(sol, check)
+        recount(data, check)
+        for name in ("rcost", "load", "rlen", "obj"):
+            assert np.allclose(getattr(sol, name), getattr(check, name), rtol=1e-12), name
+        unserved = [z for z in custs if sol.route[z] < 0]
+        assert len(unserved) >= n - 30 and sol.obj[0] == len(unserved)
+        room = (data.v_cap[:, 0] - sol.load[:, 0]).max()
+        assert all(demand[z, 0] > room for z in unserved)
 
 
 @pytest.mark.parametrize("split_rate", [0.0, 1.0], ids=["plain strings", "split strings"])
