@@ -190,7 +190,7 @@ class Planner:
         fleet_plan = request.agvs is not None
         converging = opts.stop_when_converged and (opts.time_limit_ms is not None or opts.iterations is None)
 
-        reserve = min(0.3 * budget, _REPORT_S_PER_STOP[problem.graph is not None] * problem.n)
+        reserve = min(0.3 * budget, _REPORT_S_PER_STOP[problem.graph is not None] * reported_stops(problem, request))
 
         def stop(share: float) -> MultipleCriteria:
             criteria: list = [MaxRuntime(budget * share - reserve, start=start)]
@@ -404,6 +404,22 @@ class Planner:
             beta=beta if beta is not None else ColonyParams.beta,
             lin_kernighan=not converging,
         )
+
+
+def reported_stops(problem: Problem, request: PlanRequest) -> int:
+    """At most how many stops the plan's report lists (the depot counted), for the time
+    kept for writing it: every stop, or, where every AGV has an items capacity and nothing
+    is a transport order (what is picked rides to the route's end), the items the fleet
+    can still take. A re-plan of 300 open orders on 30 AGVs of 4 reports at most 120 of
+    them, and kept 60 of its 200 ms for a report that took 12."""
+    if request.agvs is None or any(c.deliver_to is not None for c in request.cargo):
+        return problem.n
+    free = 0
+    for a in request.agvs:
+        if a.capacity.items is None:
+            return problem.n
+        free += max(0, a.capacity.items - len(a.on_board))
+    return min(problem.n, free + 1)
 
 
 def neural_by_default(request: PlanRequest) -> bool:

@@ -13,7 +13,7 @@ from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.planner import Planner
+from service.planning.planner import Planner, reported_stops
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
@@ -170,6 +170,25 @@ def test_max_distance(planner):
     reasons = {u["id"]: u["reason"] for u in resp["unassigned"]}
     assert reasons.get("p3") == "max_distance"
     assert all(r["distance"] <= 7.0 + 1e-9 for r in resp["routes"])
+
+
+def test_the_report_reserve_counts_the_stops_the_fleet_can_carry():
+    """The time kept for the report follows the stops it can list: an overloaded fleet of
+    items capacities reports at most what its AGVs can still take (on board counted), and
+    every stop where a capacity has no items or a cargo is a transport order."""
+    body = fleet_request(40, 3, seed=2)
+    for k, a in enumerate(body["agvs"]):
+        a["capacity"]["items"] = 4
+    body["agvs"][0]["on_board"] = [body["cargo"][0]["id"]]
+    req = PlanRequest.model_validate(body)
+    assert reported_stops(build_problem(req), req) == 4 + 4 + 3 + 1  # and the depot
+    del body["agvs"][2]["capacity"]["items"]
+    req = PlanRequest.model_validate(body)
+    assert reported_stops(build_problem(req), req) == 41
+    body["agvs"][2]["capacity"]["items"] = 4
+    body["cargo"][5]["deliver_to"] = body["cargo"][6]["node"]
+    req = PlanRequest.model_validate(body)
+    assert reported_stops(build_problem(req), req) == build_problem(req).n
 
 
 def test_fleet_capacity_leaves_the_lowest_priority_behind(planner):
