@@ -45,6 +45,7 @@ from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
 from service.planning.underway import longest_increasing_run
+from service.runtime import warmup
 
 
 @dataclass(frozen=True)
@@ -214,10 +215,12 @@ def run(sc: Scenario, seed: int, modes: list[str], compare_every: int, planner: 
     """Each mode's shift (``stable`` once per penalty, default the scenario's)."""
     warehouse, orders, broken = scenario_requests(sc, seed)
     horizon = sc.hours * 3600.0
-    # Compile the kernels first, as the service does before it reports ready: a plan
-    # bounded by iterations, since one past its time limit skips the annealing's kernels.
-    first = Shift(sc, warehouse, orders, "scratch", planner).request(0.0, 0)[0]
-    planner.plan(PlanRequest.model_validate({**first, "solver": {"iterations": 2, "seed": 0}}))
+    # Compile the kernels and freeze the heap as the service does before it reports ready:
+    # a warm-up on the shift's own first state had compiled for longer than its limit, so
+    # its re-routing compiled inside the first re-plan (1.2 s), and without the freeze a
+    # full collection (67-69 ms) fell inside a re-plan now and then.
+    warmup.compile_kernels(planner)
+    warmup.freeze_heap()
     out: dict = {}
     runs = [(m, p) for m in modes for p in ((penalties or (sc.change_penalty,)) if m == "stable" else (0.0,))]
     for mode, penalty in runs:

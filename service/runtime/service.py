@@ -112,19 +112,11 @@ class Service:
     def _warmup(self) -> None:
         t = time.perf_counter()
         try:
-            for body in warmup.REQUESTS:
-                self.planner.plan(PlanRequest.model_validate(body))
-                if self.store.default() is not None:
-                    neural = {**body, "solver": {**body["solver"], "heuristic": "neural"}}
-                    self.planner.plan(PlanRequest.model_validate(neural))
+            warmup.compile_kernels(self.planner, neural=self.store.default() is not None)
         except Exception:  # readiness stays false, and the log says why
             log.exception("warm-up failed; the service will not report ready")
             return
-        # Compiling the kernels left some 50,000 objects of numba's alive for good; one
-        # full collection over them and the start-up heap took 110 ms, inside whichever
-        # plan triggered it (a TSP1000 plan at 100 ms answered in 280). Freeze them too.
-        gc.collect()
-        gc.freeze()
+        warmup.freeze_heap()
         self._warm.set()
         log.info("kernels warm after %.1f s", time.perf_counter() - t)
 

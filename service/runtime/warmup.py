@@ -3,6 +3,11 @@ user request pays for the JIT (numba caches the machine code on disk after the f
 
 from __future__ import annotations
 
+import gc
+
+from service.domain.schemas import PlanRequest
+from service.planning.planner import Planner
+
 REQUESTS = [
     # A tiny one-way-aisle warehouse (asymmetric costs) and a metric instance: between
     # them they compile every kernel, so no user request pays for the JIT.
@@ -36,3 +41,24 @@ REQUESTS = [
         "solver": {"iterations": 2, "seed": 1},
     },
 ]
+
+
+def compile_kernels(planner: Planner, neural: bool = False) -> None:
+    """Plan every request of :data:`REQUESTS` twice (and once more with the network, where
+    one is loaded). The first pass compiles for longer than a plan may take, so what a
+    fleet search does after its deadline (re-routing its legs) compiled inside the first
+    user's congested fleet plan: 1.2-1.4 s, where no model was loaded to plan again."""
+    for body in REQUESTS:
+        for _ in range(2):
+            planner.plan(PlanRequest.model_validate(body))
+        if neural:
+            planner.plan(PlanRequest.model_validate({**body, "solver": {**body["solver"], "heuristic": "neural"}}))
+
+
+def freeze_heap() -> None:
+    """Compiling the kernels left some 50,000 objects of numba's alive for good; one full
+    collection over them and the start-up heap took 110 ms, inside whichever plan
+    triggered it (a TSP1000 plan at 100 ms answered in 280). Collect once, then freeze
+    what is left out of later collections."""
+    gc.collect()
+    gc.freeze()
