@@ -128,6 +128,7 @@ def check_plan(req: dict, resp: dict) -> None:
     if graph:
         edges = _edge_figures(req)
         g = nx.DiGraph()
+        g.add_nodes_from(n["id"] for n in req["warehouse"]["nodes"])  # a stop may lie on a node with no edge
         for e in edges:
             for u, v in [(e["source"], e["target"])] + ([] if e.get("directed") else [(e["target"], e["source"])]):
                 w = e["length"] + e["con"]

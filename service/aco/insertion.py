@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.aco.routes import (
-    EPS, arrive, by_position, c, change_at, dd, dropped_at, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from,
+    EPS, NO_WAY, arrive, by_position, c, change_at, dd, dropped_at, dist_ok, fits, inline, joins, kernel, late_cost, refresh_from,
     within_cap,
 )
 
@@ -158,7 +158,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     w1 = d.demand[lx, 1]
     w2 = d.demand[lx, 2]
     best = -1
-    best_delta = np.inf
+    best_delta = NO_WAY  # never a place whose legs no path drives (an AGV that cannot reach x)
     timed = d.timed[0]
     paired = d.paired[0]
     soft = d.soft[0]
@@ -229,7 +229,7 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
     w2 = d.demand[p, 2]
     best_a = -1
     best_b = -1
-    best_delta = np.inf
+    best_delta = NO_WAY  # never a place whose legs no path drives (an AGV that cannot reach x)
     timed = d.timed[0]
     soft = d.soft[0]
     changing = d.chg_w[0] > 0

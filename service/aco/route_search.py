@@ -23,6 +23,7 @@ import numpy as np
 
 from service.aco.routes import (
     EPS,
+    NO_WAY,
     better,
     c,
     copy_sol,
@@ -976,7 +977,7 @@ def construct(d, s, x, tau, eta_b, cand, custs, seed):  # pragma: no cover
                             d.pin[j] < 0 or d.pin[j] == r):  # an order this vehicle started with
                         if (within_cap(d, r, load0 + d.demand[j, 0], load1 + d.demand[j, 1], load2 + d.demand[j, 2])
                                 and dist + d.dist[lc, j] + d.dist[j, d.loc[end]] <= d.v_maxdist[r] + EPS
-                                and d.cost[lc, j] < 1e17
+                                and d.cost[lc, j] < NO_WAY and d.cost[j, d.loc[end]] < NO_WAY
                                 and (not timed or _on_time_next(d, t, cur, j, end, d.v_pace[r]))
                                 and (not paired or d.dlv[j] < 0 or _drop_reachable(d, t, cur, j, d.v_pace[r]))):
                             wt = tau[lc, j] * eta_b[lc, j] + 1e-300

@@ -25,6 +25,11 @@ import numba as nb
 import numpy as np
 
 EPS = 1e-9
+# Unreachable legs cost UNREACHABLE (finite, so deltas never become inf - inf). No
+# plan's sums reach 1e15 (service.domain.problem refuses such requests), so a leg or an
+# insertion that costs NO_WAY or more drives a leg no path drives.
+UNREACHABLE = 1e18
+NO_WAY = 1e17
 
 # The kernels run without numba's reference counting (``_nrt=False``): every helper
 # reads a dozen arrays out of the state tuples, and counting those references cost
@@ -211,7 +216,7 @@ def make_data(
     _, v_class = np.unique(keys, axis=0, return_inverse=True)
     if changing:  # alike vehicles are not interchangeable: their baseline stops differ
         v_class = np.arange(k)
-    big = np.float64(1e18)  # unreachable legs: finite, so deltas never become inf - inf
+    big = np.float64(UNREACHABLE)
     terminals = np.unique(np.concatenate([v_start, v_end]))
 
     def clean(a: np.ndarray) -> np.ndarray:

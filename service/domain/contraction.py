@@ -200,6 +200,8 @@ def leg_super_arcs(c: Contracted, paths: PlacePaths, i: int, j: int) -> np.ndarr
     row = paths.pred[i]
     while v != target:
         a = int(row[v])
+        if a < 0:  # a plan with a leg no path drives would otherwise loop here, filling memory
+            raise ValueError(f"no path from place {i} to place {j}")
         out.append(a)
         v = c.tail[a]
     return np.asarray(out[::-1], dtype=np.int64)

@@ -129,8 +129,10 @@ def nodes_of(graph: WarehouseGraph, arcs: np.ndarray, start: int) -> list[int]:
     return [int(graph.arc_src[arcs[0]]), *graph.weight.indices[arcs].tolist()]
 
 
-def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
+def build_problem(request: PlanRequest, contract_graph: bool = True, single_route: bool | None = None) -> Problem:
     """Build the pair matrices for a request (on the contracted graph unless told not to).
+    A single route's request (default: one without AGVs) must reach every cargo from the
+    depot and back; a fleet leaves what no AGV reaches unassigned.
 
     Raises
     ------
@@ -218,7 +220,7 @@ def build_problem(request: PlanRequest, contract_graph: bool = True) -> Problem:
         contracted = contract(graph, place_nodes, enabled=contract_graph)
         paths = place_paths(contracted, place_nodes)
         distance, congestion = paths.distance, paths.congestion
-        if request.agvs is None:
+        if (request.agvs is None) if single_route is None else single_route:
             _check_reachable(distance, request)
     elif metric == "matrix":
         distance, congestion = _given_matrix(request, n)
@@ -484,13 +486,14 @@ def _check_finite(distance: np.ndarray, cost: np.ndarray, request: PlanRequest, 
 
 def _check_reachable(distance: np.ndarray, request: PlanRequest) -> None:
     # Out from the depot and back to it suffices: every other leg can go via the depot.
+    # The picks' places follow the depot; the transport orders' drops come last.
     n = len(request.cargo) + 1
-    out, back = ~np.isfinite(distance[0, 1:n]), ~np.isfinite(distance[1:n, 0])
-    for bad, how in ((out, "cannot be reached from"), (back, "cannot return to")):
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise InvalidRequest(
-                "unreachable",
-                f"cargo {request.cargo[k].id!r} {how} the depot through the warehouse graph",
-                f"cargo[{k}].node",
-            )
+    orders = [k for k, cg in enumerate(request.cargo) if cg.deliver_to is not None]
+    places = [(k + 1, k, "node") for k in range(n - 1)] + [
+        (distance.shape[0] - len(orders) + i, k, "deliver_to") for i, k in enumerate(orders)]
+    for how, reach in (("cannot be reached from", distance[0]), ("cannot return to", distance[:, 0])):
+        for place, k, key in places:
+            if not np.isfinite(reach[place]):
+                what = ("the deliver_to of " if key == "deliver_to" else "") + f"cargo {request.cargo[k].id!r}"
+                raise InvalidRequest("unreachable", f"{what} {how} the depot through the warehouse graph",
+                                     f"cargo[{k}].{key}")

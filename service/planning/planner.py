@@ -138,9 +138,10 @@ class Planner:
         limits, the model, and everything building the problem checks."""
         check_limits(self.settings, request)
         check_baseline(request)
+        single = request.agvs is None
         request = fleet_of_one_if_needed(request)
         self._model(request)
-        problem = build_problem(request)
+        problem = build_problem(request, single_route=single)
         if request.agvs is not None:
             fleet.fleet_data(problem, request, underway(problem, request))
 
@@ -169,6 +170,7 @@ class Planner:
         start = time.perf_counter() if start is None else start
         check_limits(self.settings, request)
         check_baseline(request)
+        single = request.agvs is None
         request = fleet_of_one_if_needed(request)
         opts = request.solver
         seed = opts.seed if opts.seed is not None else int(np.random.default_rng().integers(2**32))
@@ -176,7 +178,7 @@ class Planner:
         # Resolve the model before the clock-heavy work, so a bad version fails fast.
         model, model_warning = self._model(request)
 
-        problem = build_problem(request)
+        problem = build_problem(request, single_route=single)
         eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
             stops = model.heuristic(problem.stops())
@@ -434,7 +436,9 @@ def neural_by_default(request: PlanRequest) -> bool:
 def fleet_of_one_if_needed(request: PlanRequest) -> PlanRequest:
     """A request with time windows or transport orders but no AGVs is planned as a fleet of
     one (only the fleet search keeps a clock and orders): one AGV with no capacity limit,
-    starting and ending at the depot."""
+    starting and ending at the depot. It is still a single route's request: build its
+    problem with ``single_route`` (a cargo the depot cannot reach is a 422, as without
+    windows)."""
     if request.agvs is not None or not (request.timed or request.transport):
         return request
     return request.model_copy(update={"agvs": [Agv(id=0)]})

@@ -108,6 +108,14 @@ def _check_prefixes(problem: Problem, request: PlanRequest, u: Underway) -> None
                 name = ("weight", "size", "items")[dim]
                 raise InvalidRequest("over_capacity", f"its on-board and committed cargo come to {have:g} of "
                                      f"{name}, over its capacity of {limit:g}", f"agvs[{k}].{what}")
+        # Its transport orders still on board after the committed stops are dropped on the way
+        # to its end: each drop must be reachable from there and lead on to the end.
+        last, end = (u.committed[k][-1] if u.committed[k] else int(problem.agv_start[k])), int(problem.agv_end[k])
+        for p in u.carrying[k]:
+            q = int(problem.drop_place[p])
+            if not (np.isfinite(problem.distance[last, q]) and np.isfinite(problem.distance[q, end])):
+                raise InvalidRequest("undeliverable", f"it carries cargo {problem.stop_ids[p]!r} and cannot drive "
+                                     "to its deliver_to and on to its end", f"agvs[{k}].{what}")
         if not (u.committed[k] or u.on_board[k] or isinstance(agv.position, EdgePosition)):
             continue  # at rest and empty: it drives only if the plan gives it stops
         if not u.committed[k] and u.carrying[k]:

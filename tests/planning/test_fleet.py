@@ -160,6 +160,24 @@ def test_unreachable(planner):
     assert [(u["id"], u["reason"]) for u in resp["unassigned"]] == [("q", "unreachable")]
 
 
+def test_an_agv_that_cannot_reach_a_cargo_never_serves_it(planner):
+    """Two parts of a graph: B's start cannot reach A's cargo. Once A is full, what is left
+    stays unassigned; B does not take it over a leg no path drives (that plan had a leg of
+    cost 1e18, and its report looped on the missing path until memory ran out)."""
+    body = {
+        "warehouse": {"nodes": [{"id": f"n{i}", "x": i, "y": 5 * (i > 2), "z": 0} for i in range(5)],
+                      "edges": [{"source": "n0", "target": "n1"}, {"source": "n1", "target": "n2"},
+                                {"source": "n3", "target": "n4"}]},
+        "depot": "n0", "cargo": [{"id": "c1", "node": "n1"}, {"id": "c2", "node": "n2"}],
+        "agvs": [{"id": "A", "capacity": {"items": 1}}, {"id": "B", "start": "n3", "end": "n3"}],
+        "solver": {"iterations": 5, "seed": 1},
+    }
+    resp = plan(planner, body)
+    check_plan(body, resp)
+    assert [r["agv"] for r in resp["routes"]] == ["A"]
+    assert [u["reason"] for u in resp["unassigned"]] == ["fleet_capacity"]
+
+
 def test_max_distance(planner):
     """p3 sits up the lift, 8 there and back; AGVs may drive 7 at most."""
     body = fleet_body()

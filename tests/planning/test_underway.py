@@ -189,6 +189,24 @@ def test_bad_positions_and_availability_are_a_422_naming_the_field(client, agv, 
     assert r.json()["error"]["field"] == field
 
 
+@pytest.mark.parametrize("drop, error", [("sink", ("undeliverable", "agvs[0].on_board")),
+                                         ("spring", ("unreachable", "cargo[0].deliver_to"))],
+                         ids=["no way back from it", "no way to it"])
+def test_an_order_on_board_whose_drop_cannot_be_driven_is_a_422(client, drop, error):
+    """An AGV carries a transport order to a node it cannot leave, or reach: a 422 naming
+    the field (the first had driven a leg of cost 1e18, and its report looped on the missing
+    path until memory ran out; a random-graph fuzz found it)."""
+    body = tiny_request()
+    body["warehouse"]["nodes"] += [{"id": "sink", "x": 1, "y": 2, "z": 0}, {"id": "spring", "x": 2, "y": 2, "z": 0}]
+    body["warehouse"]["edges"] += [{"source": "b", "target": "sink", "directed": True},
+                                   {"source": "spring", "target": "b", "directed": True}]
+    body["cargo"][0]["deliver_to"] = drop
+    body["agvs"] = [{"id": "x", "on_board": [body["cargo"][0]["id"]]}]
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"]["code"], r.json()["error"]["field"]) == error
+
+
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_any_agvs_under_way_on_a_graph_recompute(client, data):

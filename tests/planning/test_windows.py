@@ -165,6 +165,23 @@ def test_cargo_no_agv_serves_in_time_is_unassigned_with_its_reason(client):
             assert route["start_time"] == 5.0 and route["end_time"] <= 70.0
 
 
+@pytest.mark.parametrize("extra, field", [({}, "node"), ({"window": {"ready": 0, "due": 100}}, "node"),
+                                          ({"deliver_to": "b"}, "node"), ({"node": "b", "deliver_to": "sink"}, "deliver_to")],
+                         ids=["plain", "window", "transport order", "a drop with no way back"])
+def test_a_single_route_that_cannot_reach_a_cargo_is_a_422_with_windows_too(client, extra, field):
+    """A request without AGVs is planned as a fleet of one where it has windows or transport
+    orders; a cargo, or a drop, the depot cannot reach or return from is still the 422 it is
+    without them, not an unassigned cargo (a random-graph fuzz found the two answers apart)."""
+    body = tiny_request(iterations=2)
+    body["warehouse"]["nodes"] += [{"id": "lone", "x": 9, "y": 9, "z": 0}, {"id": "sink", "x": 1, "y": 2, "z": 0}]
+    body["warehouse"]["edges"].append({"source": "b", "target": "sink", "directed": True})
+    body["cargo"].append({"id": "far", "node": "lone", **extra})
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["error"] | {"message": None} == {"code": "unreachable", "message": None,
+                                                       "field": f"cargo[{len(body['cargo']) - 1}].{field}"}
+
+
 def test_a_graph_plan_keeps_windows_on_its_legs_times(client):
     """On a warehouse graph the legs take their edges' free-flow times plus congestion."""
     body = tiny_request()
