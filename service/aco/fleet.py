@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.aco.colony import _normalise_eta
+from service.aco.matrix import best_k_into
 from service.aco.route_search import construct, drop_late_orders, local_search, order_descent, ruin_recreate
 from service.aco.routes import (
     FleetData,
@@ -24,7 +25,6 @@ from service.aco.routes import (
     clear,
     copy_sol,
     get_routes,
-    kernel,
     new_scratch,
     new_sol,
     plan_cost,
@@ -94,34 +94,13 @@ class FleetResult:
 
 def _customer_lists(score: np.ndarray, custs: np.ndarray, k: int) -> np.ndarray:
     """(M, k) int32: per place the k customers of lowest score (self excluded; ties by
-    their order in ``custs``), -1 padded where fewer have a finite score."""
+    their order in ``custs``), -1 padded where fewer have a finite score. One compiled pass
+    per row: a stable argsort of each had taken 4 ms a list at 300 customers, two lists a
+    phase of a fleet search."""
     k = max(1, min(k, len(custs)))
     out = np.full((score.shape[0], k), -1, np.int32)
-    _lowest(np.ascontiguousarray(score, dtype=np.float64), custs.astype(np.int32), out, np.empty(k))
+    best_k_into(np.ascontiguousarray(score, dtype=np.float64), custs.astype(np.int64), 1.0, True, out, np.empty(k))
     return out
-
-
-@kernel
-def _lowest(score, custs, out, best):  # pragma: no cover
-    """:func:`_customer_lists` into out (M, k), by one pass per row that keeps the k best so
-    far in order (``best``: their scores): a stable argsort of each row had taken 4 ms a
-    list at 300 customers, twice per phase of a fleet search."""
-    m, k = out.shape
-    for p in range(m):
-        held = 0
-        for j in range(custs.shape[0]):
-            z = custs[j]
-            v = score[p, z]
-            if z == p or v == np.inf or (held == k and v >= best[k - 1]):
-                continue  # ties keep the earlier customer, as a stable sort does
-            i = held if held < k else k - 1
-            while i > 0 and best[i - 1] > v:
-                best[i] = best[i - 1]
-                out[p, i] = out[p, i - 1]
-                i -= 1
-            best[i] = v
-            out[p, i] = z
-            held = min(held + 1, k)
 
 
 def _ordered(s: Sol) -> tuple[float, float]:

@@ -16,28 +16,39 @@ def top_k(score, k, largest):  # pragma: no cover - compiled
     first, ties by column; the diagonal excluded."""
     n = score.shape[0]
     out = np.empty((n, k), np.int32)
-    vals = np.empty(k)
-    sign = -1.0 if largest else 1.0
+    best_k_into(score, np.arange(n), -1.0 if largest else 1.0, False, out, np.empty(k))
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def best_k_into(score, cols, sign, skip_inf, out, vals):  # pragma: no cover - compiled
+    """out[i]: per row i the k (out's width) columns of ``cols`` of least sign * score,
+    best first, ties by their order in ``cols``; the row's own column excluded, and with
+    ``skip_inf`` those of infinite score (where fewer are left, out keeps what it held).
+    ``vals`` (k,): scratch. One pass per row, inserting into a sorted prefix."""
+    n, k = out.shape
     for i in range(n):
         size = 0
-        for j in range(n):
+        for q in range(cols.shape[0]):
+            j = cols[q]
             if j == i:
                 continue
             v = sign * score[i, j]
-            if size < k:  # insertion into the sorted prefix
-                q = size
+            if skip_inf and v == np.inf:
+                continue
+            if size < k:
+                p = size
                 size += 1
             elif v < vals[k - 1]:
-                q = k - 1
+                p = k - 1
             else:
                 continue
-            while q > 0 and vals[q - 1] > v:
-                vals[q] = vals[q - 1]
-                out[i, q] = out[i, q - 1]
-                q -= 1
-            vals[q] = v
-            out[i, q] = j
-    return out
+            while p > 0 and vals[p - 1] > v:
+                vals[p] = vals[p - 1]
+                out[i, p] = out[i, p - 1]
+                p -= 1
+            vals[p] = v
+            out[i, p] = j
 
 
 @nb.njit(cache=True, nogil=True)

@@ -13,6 +13,7 @@ from service.api.app import create_app
 from service.config import Settings
 from service.planning.planner import Planner
 from service.runtime import service as service_module
+from service.runtime import warmup as warmup_module
 from tests.conftest import tiny_request, wait_ready
 
 
@@ -33,9 +34,9 @@ def test_the_warm_heap_is_frozen(tmp_path, monkeypatch):
     plan and before the service is ready: a full collection inside a user's plan then
     scans only what plans made, not the start-up heap (110 ms on TSP1000)."""
     events = []
-    svc_gc = service_module.gc
-    monkeypatch.setattr(service_module, "gc", SimpleNamespace(
-        collect=svc_gc.collect, freeze=lambda: events.append("freeze")))
+    recorder = SimpleNamespace(collect=service_module.gc.collect, freeze=lambda: events.append("freeze"))
+    monkeypatch.setattr(service_module, "gc", recorder)
+    monkeypatch.setattr(warmup_module, "gc", recorder)
     plan = Planner.plan
     monkeypatch.setattr(Planner, "plan", lambda self, *a, **k: events.append("plan") or plan(self, *a, **k))
     with TestClient(create_app(Settings(model_store=tmp_path / "none", warmup=True))) as c:
