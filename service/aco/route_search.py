@@ -847,19 +847,19 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         else:
             _shell_sort(x.keys, pending, np_)
         n_empty = _empty_routes(d, s, x)
-        if not paired:
+        if lazy:
             _most_room(d, s, x.room)
         log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
         for q in range(np_):
             if lazy:
                 z = _heap_pop(x.keys, pending, np_ - q)  # to pending[np_ - q - 1]: the set stays for _undo
+                if _fits_nowhere(d, x.room, d.demand[d.loc[z]]):
+                    blink_gap(log_keep)  # as best_insertion would: the same random stream
+                    continue
             else:
                 z = pending[q]
             if d.pck[z] >= 0:
                 continue  # a drop goes in with its pick
-            if not paired and _fits_nowhere(d, x.room, d.demand[d.loc[z]]):
-                blink_gap(log_keep)  # as best_insertion would: the same random stream
-                continue
             if d.dlv[z] >= 0:
                 a, b, _delta = best_order_insertion(d, s, z, blink, n_empty, x.empties)
             else:
@@ -876,9 +876,9 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                 insert(d, s, z, a)
             if opened:  # the empty routes' list changes only when one of them is taken
                 n_empty = _empty_routes(d, s, x)
-            if not paired:
+            if lazy:
                 _most_room(d, s, x.room)
-                if lazy and _fits_nowhere(d, x.room, x.least):
+                if _fits_nowhere(d, x.room, x.least):
                     break  # nothing left fits anywhere
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
