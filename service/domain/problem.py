@@ -221,7 +221,7 @@ def build_problem(request: PlanRequest, contract_graph: bool = True, single_rout
         paths = place_paths(contracted, place_nodes)
         distance, congestion = paths.distance, paths.congestion
         if (request.agvs is None) if single_route is None else single_route:
-            _check_reachable(distance, request)
+            _check_reachable(distance, request, drop_place)
     elif metric == "matrix":
         distance, congestion = _given_matrix(request, n)
     else:
@@ -484,13 +484,11 @@ def _check_finite(distance: np.ndarray, cost: np.ndarray, request: PlanRequest, 
                          "would exceed 1e15", field)
 
 
-def _check_reachable(distance: np.ndarray, request: PlanRequest) -> None:
+def _check_reachable(distance: np.ndarray, request: PlanRequest, drop_place: np.ndarray) -> None:
     # Out from the depot and back to it suffices: every other leg can go via the depot.
-    # The picks' places follow the depot; the transport orders' drops come last.
     n = len(request.cargo) + 1
-    orders = [k for k, cg in enumerate(request.cargo) if cg.deliver_to is not None]
     places = [(k + 1, k, "node") for k in range(n - 1)] + [
-        (distance.shape[0] - len(orders) + i, k, "deliver_to") for i, k in enumerate(orders)]
+        (int(drop_place[k + 1]), k, "deliver_to") for k in range(n - 1) if drop_place[k + 1] >= 0]
     for how, reach in (("cannot be reached from", distance[0]), ("cannot return to", distance[:, 0])):
         for place, k, key in places:
             if not np.isfinite(reach[place]):

@@ -414,7 +414,7 @@ def reported_stops(problem: Problem, request: PlanRequest) -> int:
     is a transport order (what is picked rides to the route's end), the items the fleet
     can still take. A re-plan of 300 open orders on 30 AGVs of 4 reports at most 120 of
     them, and kept 60 of its 200 ms for a report that took 12."""
-    if request.agvs is None or any(c.deliver_to is not None for c in request.cargo):
+    if request.agvs is None or request.transport:
         return problem.n
     free = 0
     for a in request.agvs:
