@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.aco.colony import _normalise_eta
-from service.aco.matrix import best_k_into
+from service.aco.matrix import best_k_into, sorted_columns
 from service.aco.route_search import construct, drop_late_orders, local_search, order_descent, ruin_recreate
 from service.aco.routes import (
     FleetData,
@@ -162,9 +162,7 @@ def solve_fleet(
     cand = _customer_lists(-eta_b, custs, params.candidates)
     sym = data.cost + data.cost.T
     nbr = _customer_lists(sym, custs, params.neighbours)
-    adj_score = sym.copy()
-    np.fill_diagonal(adj_score, -1.0)  # each customer first in its own list
-    adj = custs[np.argsort(adj_score[:, custs], axis=1, kind="stable")].astype(np.int32)
+    adj = sorted_columns(sym, custs, True)  # each customer first in its own list
 
     paired = bool(data.paired[0])
     descend = order_descent if paired else local_search  # the moves of local_search would part orders

@@ -53,6 +53,37 @@ def best_k_into(score, cols, sign, skip_inf, out, vals):  # pragma: no cover - c
             out[i, p] = j
 
 
+def sorted_columns(score: np.ndarray, cols: np.ndarray, own_first: bool) -> np.ndarray:
+    """(n, len(cols)) int32: per row i every column of ``cols`` by ascending score, ties by
+    their order in ``cols`` (a stable sort's order); with ``own_first`` column i leads row i
+    where ``cols`` holds it. numpy's stable argsort of the rows took 4.4 ms at 300
+    customers, its quicksort (vectorised) 1.3 ms, so the rows take the quicksort and a
+    compiled pass puts each run of equal scores back in column order."""
+    keys = score[:, cols]
+    if own_first:
+        rows, at = np.nonzero(cols[None, :] == np.arange(score.shape[0])[:, None])
+        keys[rows, at] = -np.inf
+    order = np.argsort(keys, axis=1)
+    _ties_in_order(keys, order)
+    return cols[order].astype(np.int32)
+
+
+@nb.njit(cache=True, nogil=True)
+def _ties_in_order(keys, order):  # pragma: no cover - compiled
+    """Within each row of ``order`` (sorting the row of ``keys``), every run of equal keys
+    in ascending index order, as a stable sort leaves it."""
+    n, m = order.shape
+    for i in range(n):
+        q = 0
+        while q < m:
+            e = q + 1
+            while e < m and keys[i, order[i, e]] == keys[i, order[i, q]]:
+                e += 1
+            if e - q > 1:
+                order[i, q:e] = np.sort(order[i, q:e])
+            q = e
+
+
 @nb.njit(cache=True, nogil=True)
 def _value(a, reciprocal):  # pragma: no cover - compiled
     if not reciprocal:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from service.domain.graph import WarehouseGraph, arc_between, dijkstra_places, dijkstra_to, undirected_pairs
+from service.domain.graph import WarehouseGraph, arc_between, dijkstra_into, dijkstra_places, undirected_pairs
 
 
 @dataclass(frozen=True)
@@ -56,15 +56,12 @@ class Contracted:
         first = np.full(self.n_chains, -1, np.int64)
         order = np.arange(len(self.chain))[::-1]
         first[self.chain[order]] = order  # one super-arc per chain (the lowest index)
-        rows, edges = [], []
-        for c, a in enumerate(first):
-            if a >= 0:
-                e = graph.arc_edge[self.arcs[self.arc_ptr[a]:self.arc_ptr[a + 1]]]
-                rows.append(np.full(len(e), c))
-                edges.append(e)
-        if not rows:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        return np.concatenate(rows), np.concatenate(edges)
+        rows = np.flatnonzero(first >= 0)
+        starts, ends = self.arc_ptr[first[rows]], self.arc_ptr[first[rows] + 1]
+        counts = ends - starts
+        # Each chain's run of original arcs, gathered in one pass.
+        at = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+        return np.repeat(rows, counts), graph.arc_edge[self.arcs[at]]
 
     def per_chain(self, graph: WarehouseGraph, per_edge: np.ndarray) -> np.ndarray:
         """(chains,) the sum of a per-request-edge figure over each chain's edges."""
@@ -207,8 +204,101 @@ def leg_super_arcs(c: Contracted, paths: PlacePaths, i: int, j: int) -> np.ndarr
     return np.asarray(out[::-1], dtype=np.int64)
 
 
-def cheapest_super_arcs(c: Contracted, weight: np.ndarray, source: int, target: int, limit: float) -> np.ndarray | None:
-    """Super-arcs of a cheapest path between kept nodes under ``weight`` per super-arc,
-    or None when none costs less than ``limit``."""
-    arcs = dijkstra_to(c.indptr, c.indices, np.ascontiguousarray(weight, np.float64), source, target, limit)
-    return None if arcs.size == 0 and source != target else arcs
+@nb.njit(cache=True, nogil=True)
+def best_response_legs(indptr, indices, tail, length, congestion, priced, divisor, sources, targets,
+                       leg_ptr, leg_arcs, route_length, max_length, eps,
+                       timed, super_time, leg_times, places, ready, due, service, t_start, t_end,
+                       pace):  # pragma: no cover
+    """One best-response sweep over one route's legs on the contracted graph.
+
+    Leg k (super-arcs ``leg_arcs[leg_ptr[k]:leg_ptr[k + 1]]``, from kept node
+    ``sources[k]`` to ``targets[k]``) takes a cheapest path under the weight per super-arc
+    ``length / divisor[k] + congestion + priced`` (its own handling and congestion, and
+    what it adds to the other routes), where that path is cheaper than its current one
+    by more than ``eps``, keeps the route within ``max_length`` (its length now
+    ``route_length``) and, where ``timed``, keeps every stop of ``places`` inside its
+    window and the route inside its shift (``leg_times`` the legs' travel times,
+    updated, each super-arc taking ``super_time``). The other routes' flows do not change
+    within the sweep, so the legs are independent but for the length and the clock.
+
+    Returns the route's legs as (pointer, super-arcs), whether any leg changed, and the
+    route's new length."""
+    n = indptr.shape[0] - 1
+    n_arcs = indices.shape[0]
+    n_legs = sources.shape[0]
+    w = np.empty(n_arcs)
+    dist = np.empty(n)
+    pred = np.empty(n, np.int64)
+    heap_d = np.empty(n_arcs + 1)
+    heap_v = np.empty(n_arcs + 1, np.int64)
+    path = np.empty(n, np.int64)
+    none = np.zeros(0)
+    out = np.empty(max(16, 2 * leg_arcs.shape[0]), np.int64)
+    out_ptr = np.zeros(n_legs + 1, np.int64)
+    trial = leg_times.copy()
+    changed = False
+    for k in range(n_legs):
+        lo, hi = leg_ptr[k], leg_ptr[k + 1]
+        s, t = sources[k], targets[k]
+        taken = False
+        k_len = 0
+        if s != t:
+            for a in range(n_arcs):
+                w[a] = length[a] / divisor[k] + congestion[a] + priced[a]
+            limit = 0.0
+            old_len = 0.0
+            for q in range(lo, hi):
+                limit += w[leg_arcs[q]]
+                old_len += length[leg_arcs[q]]
+            limit -= eps
+            dist[:] = np.inf
+            pred[:] = -1
+            dijkstra_into(indptr, indices, w, s, t, limit, dist, pred, heap_d, heap_v, none, none, none, none)
+            if dist[t] < limit:
+                v = t
+                while v != s:
+                    path[k_len] = pred[v]
+                    k_len += 1
+                    v = tail[pred[v]]
+                new_len = 0.0
+                new_time = 0.0
+                for q in range(k_len):
+                    new_len += length[path[q]]
+                    new_time += super_time[path[q]]
+                taken = route_length + (new_len - old_len) <= max_length + eps
+                if taken and timed:
+                    trial[k] = new_time
+                    taken = _on_time(places, trial, ready, due, service, t_start, t_end, pace, eps)
+                    if not taken:
+                        trial[k] = leg_times[k]
+                if taken:
+                    leg_times[k] = new_time
+                    route_length += new_len - old_len
+                    changed = True
+        size = k_len if taken else hi - lo
+        if out_ptr[k] + size > out.shape[0]:
+            grown = np.empty(2 * (out.shape[0] + size), np.int64)
+            grown[:out_ptr[k]] = out[:out_ptr[k]]
+            out = grown
+        at = out_ptr[k]
+        if taken:
+            for q in range(k_len):  # the path was read back from the target
+                out[at + q] = path[k_len - 1 - q]
+        else:
+            out[at:at + size] = leg_arcs[lo:hi]
+        out_ptr[k + 1] = at + size
+    return out_ptr, out[:out_ptr[n_legs]].copy(), changed, route_length
+
+
+@nb.njit(cache=True, nogil=True)
+def _on_time(places, leg_times, ready, due, service, t_start, t_end, pace, eps):  # pragma: no cover
+    """Is a route through ``places``, its legs taking ``leg_times``, inside every stop's
+    window (waiting allowed) and back by ``t_end``?"""
+    t = t_start
+    for q in range(1, places.shape[0] - 1):
+        p = places[q]
+        t = max(ready[p], t + pace * leg_times[q - 1])
+        if t > due[p] + eps:
+            return False
+        t += service[p]
+    return t + pace * leg_times[leg_times.shape[0] - 1] <= t_end + eps

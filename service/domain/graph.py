@@ -160,7 +160,7 @@ def arc_between(indptr, indices, u, v):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v,
+def dijkstra_into(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v,
               arc_a, arc_b, sum_a, sum_b):  # pragma: no cover
     """Dijkstra from ``source`` into the row arrays ``dist`` (inf) and ``pred`` (-1: the
     arc into each node on its path), with a binary heap; stops once ``target`` (-1:
@@ -243,7 +243,7 @@ def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, tar
         row_len[:] = np.inf
         row_con[:] = np.inf
         row_pred[:] = -1
-        _dijkstra(indptr, indices, w, sources[k], -1, np.inf, dist, row_pred, heap_d, heap_v,
+        dijkstra_into(indptr, indices, w, sources[k], -1, np.inf, dist, row_pred, heap_d, heap_v,
                   arc_length, arc_congestion, row_len, row_con)
         for q in range(t):
             length[k, q] = row_len[targets[q]]
@@ -251,32 +251,3 @@ def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, tar
         for v in range(n):
             pred[k, v] = row_pred[v]
     return length, con, pred
-
-
-@nb.njit(cache=True, nogil=True)
-def dijkstra_to(indptr, indices, w, source, target, limit):  # pragma: no cover
-    """The arcs of a cheapest path source -> target cheaper than ``limit`` (empty: none)."""
-    n = indptr.shape[0] - 1
-    dist = np.full(n, np.inf)
-    pred = np.full(n, -1, np.int64)
-    heap_d = np.empty(indices.shape[0] + 1)
-    heap_v = np.empty(indices.shape[0] + 1, np.int64)
-    none = np.zeros(0)
-    _dijkstra(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v, none, none, none, none)
-    if source == target or not dist[target] < limit:
-        return np.zeros(0, np.int64)
-    tails = np.empty(indices.shape[0], np.int64)
-    for u in range(n):
-        for a in range(indptr[u], indptr[u + 1]):
-            tails[a] = u
-    k = 0
-    v = target
-    while v != source:
-        v = tails[pred[v]]
-        k += 1
-    out = np.empty(k, np.int64)
-    v = target
-    for q in range(k - 1, -1, -1):
-        out[q] = pred[v]
-        v = tails[pred[v]]
-    return out

@@ -29,13 +29,13 @@ import numpy as np
 
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
-from service.domain.contraction import cheapest_super_arcs, leg_super_arcs
+from service.domain.contraction import best_response_legs, leg_super_arcs
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import EdgePosition, PlanRequest, Unassigned
 from service.domain.errors import InvalidRequest
 from service.planning import timing
-from service.planning.report import PlannedRoute, place_attributes
+from service.planning.report import PlannedRoute
 from service.planning.underway import Underway, first_stops, fixed_load, prefix_distance
 
 _EPS = 1e-9
@@ -288,12 +288,16 @@ def legs_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute]
     own = np.zeros((len(routes), c.n_chains))
     static = 0.0
     for r, (route, ls) in enumerate(zip(routes, legs)):
-        for (i, j), leg in zip(zip(route.places[:-1], route.places[1:]), ls):
-            (s1, w1, c1), (s2, w2, c2) = place_attributes(problem, i), place_attributes(problem, j)
-            static += float(cm.pair_handling(float(c.length[leg].sum()), (s1 + s2) / 2, (w1 + w2) / 2, (c1 + c2) / 2,
-                                             m.alpha, m.beta, m.gamma)) + float(c.congestion[leg].sum())
-        if ls:
-            own[r] = chain_flow(problem, [ls])
+        if not ls:
+            continue
+        arcs = np.concatenate(ls)
+        leg_of = np.repeat(np.arange(len(ls)), [len(leg) for leg in ls])
+        length = np.bincount(leg_of, weights=c.length[arcs], minlength=len(ls))
+        congestion = np.bincount(leg_of, weights=c.congestion[arcs], minlength=len(ls))
+        places = np.asarray(route.places[:len(ls) + 1], np.int64)
+        size, weight, special = ((problem.attributes[places[:-1]] + problem.attributes[places[1:]]) / 2).T
+        static += float((cm.pair_handling(length, size, weight, special, m.alpha, m.beta, m.gamma) + congestion).sum())
+        own[r] = np.bincount(c.chain[arcs], minlength=c.n_chains)
     total = own.sum(axis=0)
     return static + float(w @ (total * total - (own * own).sum(axis=0)))
 
@@ -370,43 +374,50 @@ def reroute_legs(
     if w is None or g is None or c is None or paths is None:
         return None
     gamma = request.cost_model.gamma
-    w_chain = c.per_chain(g, w)
+    w2 = 2 * c.per_chain(g, w)[c.chain]
+    special = problem.attributes[:, 2]
     legs = route_legs(problem, routes)
     flow = np.array([np.bincount(c.chain[np.concatenate(ls)], minlength=c.n_chains) if ls else
                      np.zeros(c.n_chains, np.int64) for ls in legs])
     total = flow.sum(axis=0)
     length = [float(sum(c.length[leg].sum() for leg in ls)) for ls in legs]
-    times = [[clock.leg(leg) for leg in ls] for ls in legs] if clock is not None else None
+    timed = clock is not None
+    super_time = clock.super_time if timed else np.zeros(len(c.length))
+    ready, due, service = (clock.ready, clock.due, clock.service) if timed else (np.zeros(0),) * 3
+    # Per route: its places' kept nodes, the handling divisor of each leg, its legs (as one
+    # pointer and one array of super-arcs) and their travel times.
+    ends, divisors, flat, times = [], [], [], []
+    for route, ls in zip(routes, legs):
+        places = np.asarray(route.places, np.int64)
+        ends.append((paths.nodes[places[:-1]], paths.nodes[places[1:]], places))
+        divisors.append(gamma * ((special[places[:-1]] + special[places[1:]]) / 2))
+        flat.append((np.cumsum([0] + [len(leg) for leg in ls]), np.concatenate(ls) if ls else np.zeros(0, np.int64)))
+        times.append(np.array([float(super_time[leg].sum()) for leg in ls]))
+    moved_any = np.zeros(len(routes), np.bool_)
     for _ in range(rounds):
         changed = False
         for r, route in enumerate(routes):
-            for k, (i, j) in enumerate(zip(route.places[:-1], route.places[1:])) if route.moves else ():
-                if time.perf_counter() > deadline:
-                    return legs
-                old = legs[r][k]
-                others = (total - flow[r])[c.chain]  # unchanged by r's own legs
-                special = (place_attributes(problem, i)[2] + place_attributes(problem, j)[2]) / 2
-                weight = c.length / (gamma * special) + c.congestion + 2 * w_chain[c.chain] * others
-                new = cheapest_super_arcs(c, weight, int(paths.nodes[i]), int(paths.nodes[j]),
-                                          limit=float(weight[old].sum()) - _EPS)
-                if new is None or len(new) == 0:
-                    continue
-                longer = float(c.length[new].sum() - c.length[old].sum())
-                if length[r] + longer > max_distance[r] + _EPS:
-                    continue
-                if times is not None:
-                    trial = [*times[r][:k], clock.leg(new), *times[r][k + 1:]]
-                    if not clock.on_time(r, route.places, trial):
-                        continue  # the detour would make a stop late
-                    times[r] = trial
-                np.subtract.at(flow[r], c.chain[old], 1)
-                np.add.at(flow[r], c.chain[new], 1)
-                np.subtract.at(total, c.chain[old], 1)
-                np.add.at(total, c.chain[new], 1)
-                legs[r][k], changed = new, True
-                length[r] += longer
-        if not changed:
+            if not route.moves or not legs[r]:
+                continue
+            if time.perf_counter() > deadline:
+                break
+            (sources, targets, places), (ptr, arcs) = ends[r], flat[r]
+            priced = w2 * (total - flow[r])[c.chain]  # the others' flow, unchanged by r's own legs
+            ptr, arcs, moved, length[r] = best_response_legs(
+                c.indptr, c.indices, c.tail, c.length, c.congestion, priced, divisors[r], sources, targets,
+                ptr, arcs, length[r], max_distance[r], _EPS, timed, super_time, times[r], places, ready, due,
+                service, *(clock.shift[r] if timed else (0.0, 0.0)), clock.pace[r] if timed else 1.0)
+            if moved:
+                flat[r] = ptr, arcs
+                moved_any[r] = changed = True
+                total -= flow[r]
+                flow[r] = np.bincount(c.chain[arcs], minlength=c.n_chains)
+                total += flow[r]
+        if not changed or time.perf_counter() > deadline:
             break
+    for r in np.flatnonzero(moved_any):
+        ptr, arcs = flat[r]
+        legs[r] = np.split(arcs, ptr[1:-1])
     return legs
 
 

@@ -7,6 +7,8 @@ import copy
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from service.config import Settings
 from service.domain.problem import build_problem
@@ -68,3 +70,85 @@ def test_every_figure_is_the_same_contracted_or_not(name):
             for key in ("distance", "congestion", "induced_congestion", "handling", "cost"):
                 assert getattr(la, key) == pytest.approx(getattr(lb, key), rel=1e-9, abs=1e-12)
             assert la.path[0] == lb.path[0] and la.path[-1] == lb.path[-1]
+
+
+def _random_graph(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A strongly connected digraph in CSR order (a ring both ways plus random chords):
+    (indptr, indices, tail)."""
+    arcs = {(u, (u + 1) % n) for u in range(n)} | {((u + 1) % n, u) for u in range(n)}
+    arcs |= {(int(u), int(v)) for u, v in rng.integers(0, n, (2 * n, 2)) if u != v}
+    tail, head = np.array(sorted(arcs)).T
+    indptr = np.searchsorted(tail, np.arange(n + 1))
+    return indptr.astype(np.int64), head.astype(np.int64), tail.astype(np.int64)
+
+
+def _path_from(rng: np.random.Generator, indptr, indices, s: int, steps: int) -> np.ndarray:
+    out, v = [], s
+    for _ in range(steps):
+        a = int(rng.integers(indptr[v], indptr[v + 1]))
+        out.append(a)
+        v = int(indices[a])
+    return np.array(out, np.int64)
+
+
+@given(st.integers(0, 10_000), st.booleans())
+@settings(max_examples=60, deadline=None)
+def test_a_best_response_leg_is_a_cheapest_path_that_keeps_the_limits(seed, timed):
+    """best_response_legs: a leg moves only onto a path cheaper than its own by more than eps
+    under its weight, and then onto a cheapest one (scipy's Dijkstra agrees); the route
+    stays within its length and, timed, inside its windows and shift."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from service.domain.contraction import _on_time, best_response_legs
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 25))
+    indptr, indices, tail = _random_graph(rng, n)
+    a = len(indices)
+    length, congestion, priced = rng.uniform(0.1, 3, a), rng.uniform(0, 2, a), rng.uniform(0, 2, a) * (rng.random(a) < .5)
+    super_time = length * rng.uniform(0.5, 1.5, a)
+    n_legs = int(rng.integers(1, 6))
+    legs, sources, targets, v = [], [], [], int(rng.integers(n))
+    for _ in range(n_legs):
+        leg = _path_from(rng, indptr, indices, v, int(rng.integers(1, 6)))
+        sources.append(v)
+        v = int(indices[leg[-1]])
+        targets.append(v)
+        legs.append(leg)
+    divisor = rng.uniform(0.5, 2, n_legs)
+    ptr = np.cumsum([0] + [len(leg) for leg in legs]).astype(np.int64)
+    route_length = float(sum(length[leg].sum() for leg in legs))
+    max_length = route_length + float(rng.uniform(-1, 3))
+    times = np.array([super_time[leg].sum() for leg in legs])
+    places = np.arange(n_legs + 1, dtype=np.int64)
+    due = np.cumsum(times) + rng.uniform(-1, 2, n_legs)  # some windows are tight
+    ready, service = np.zeros(n_legs + 1), np.zeros(n_legs + 1)
+    due = np.concatenate([[0.0], due[:-1], [np.inf]])
+    t_end = float(times.sum() + rng.uniform(0, 2))
+    on_time_before = _on_time(places, times, ready, due, service, 0.0, t_end, 1.0, 1e-9)
+
+    new_ptr, new_arcs, changed, new_length = best_response_legs(
+        indptr, indices, tail, length, congestion, priced, divisor, np.array(sources), np.array(targets),
+        ptr, np.concatenate(legs), route_length, max_length, 1e-9, timed, super_time, times.copy(), places,
+        ready, due, service, 0.0, t_end, 1.0)
+
+    new_legs = np.split(new_arcs, new_ptr[1:-1])
+    assert len(new_legs) == n_legs
+    assert changed == any(not np.array_equal(x, y) for x, y in zip(new_legs, legs))
+    np.testing.assert_allclose(new_length, sum(length[leg].sum() for leg in new_legs), rtol=1e-12)
+    if changed:
+        assert new_length <= max(max_length, route_length) + 1e-9
+    if timed and changed and on_time_before:
+        assert _on_time(places, np.array([super_time[leg].sum() for leg in new_legs]), ready, due, service,
+                        0.0, t_end, 1.0, 1e-9)
+    for k, (old, new) in enumerate(zip(legs, new_legs)):
+        assert tail[new[0]] == sources[k] and indices[new[-1]] == targets[k]
+        assert np.array_equal(indices[new[:-1]], tail[new[1:]])  # a path, arc after arc
+        if np.array_equal(old, new):
+            continue
+        w = length / divisor[k] + congestion + priced
+        graph = csr_matrix((w, indices, indptr), shape=(n, n))
+        cheapest = dijkstra(graph, indices=sources[k])[targets[k]]
+        assert w[new].sum() == pytest.approx(cheapest, rel=1e-12)
+        assert w[new].sum() < w[old].sum() - 1e-9
