@@ -32,7 +32,7 @@ from service.aco.routes import (
     set_routes,
     take,
 )
-from service.aco.stop import StoppingCriterion, count_work, progress
+from service.aco.stop import StoppingCriterion, count_work, cut_short, progress, remaining
 
 
 @dataclass(frozen=True)
@@ -188,6 +188,7 @@ def solve_fleet(
         have_best = True
     stale = iteration = 0
     pace = _Pace()
+    t_descent = 0.0  # the best plan's last descent
     while True:
         iteration += 1
         # Eq. 2: ants build plans on tau * eta^beta; the best descend.
@@ -218,13 +219,23 @@ def solve_fleet(
             steps = params.chain if not timed_chain else \
                 max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
             _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
+            t_descent = time.perf_counter()
             descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
+            t_descent = time.perf_counter() - t_descent
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
         if observer is not None:
             observer(iteration, float(plan_cost(best)), lambda: (
                 get_routes(data, best), [int(x) for x in custs if best.route[x] < 0]))
         if stop(float(plan_cost(best))):
+            if params.local_search and params.chain > 0 and cut_short(stop):
+                # The time limit ended the search a round early, where another would overrun
+                # it: the annealing, which keeps to the limit step by step, takes the rest
+                # but the best plan's descent (a round of a 200 ms re-plan takes 50 ms).
+                steps = pace.steps_in(remaining(stop) - t_descent)
+                if steps > 0:
+                    _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
+                    descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             break
 
         # MAX-MIN bounds (Eq. 3-5 with limits), from the best plan's cost.

@@ -18,6 +18,14 @@ def remaining(stop: StoppingCriterion) -> float:
     return left() if left is not None else float("inf")
 
 
+def cut_short(stop: StoppingCriterion) -> bool:
+    """Whether ``stop``'s last yes came from its time limit alone, with time left: another
+    round would have overrun it (:class:`MaxRuntime`). A search whose work can stop at any
+    step may spend that rest."""
+    said = getattr(stop, "cut_short", None)
+    return bool(said()) if said is not None else False
+
+
 def count_work(stop: StoppingCriterion, steps: int) -> None:
     """Tell ``stop`` that the search did ``steps`` more units of work (criteria that
     count work, :class:`Coolings`, hear of it; the others ignore it)."""
@@ -66,6 +74,7 @@ class MaxRuntime:
         self.seconds = seconds
         self._last = time.perf_counter()
         self.start = self._last if start is None else start
+        self._cut = False
 
     def remaining(self) -> float:
         return self.seconds - (time.perf_counter() - self.start)
@@ -77,7 +86,11 @@ class MaxRuntime:
         now = time.perf_counter()
         round_time, self._last = now - self._last, now
         left = self.seconds - (now - self.start)
-        return left <= 0 or left < 0.5 * round_time
+        self._cut = 0 < left < 0.5 * round_time
+        return left <= 0 or self._cut
+
+    def cut_short(self) -> bool:
+        return self._cut
 
 
 class NoImprovement:
@@ -198,10 +211,16 @@ class MultipleCriteria:
         if not criteria:
             raise ValueError("MultipleCriteria needs at least one criterion")
         self.criteria = criteria
+        self._said: list[bool] = []
 
     def __call__(self, best_cost: float) -> bool:
         # Ask every criterion, so iteration counters stay in step.
-        return any([c(best_cost) for c in self.criteria])
+        self._said = [c(best_cost) for c in self.criteria]
+        return any(self._said)
+
+    def cut_short(self) -> bool:
+        return any(cut_short(c) for c in self.criteria) and \
+            not any(yes and not cut_short(c) for c, yes in zip(self.criteria, self._said))
 
     def progress(self) -> float:
         return max(progress(c) for c in self.criteria)

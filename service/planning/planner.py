@@ -49,6 +49,12 @@ _SOLVE_SHARE = 0.97
 # Writing the report costs about this much per stop (per leg): a graph leg carries some
 # 25 edge records (measured: 12 ms for 100 stops, 120 ms for 500); a metric leg one.
 _REPORT_S_PER_STOP = {True: 2.5e-4, False: 2e-5}
+# Once a plan's legs are known, its report's cost is: about 25 us a leg and 3.6 us an edge
+# record (a least-squares fit over the reports of five fleet kinds, 6.5-18.5 ms each; the
+# per-stop bound above had kept 2.5-5x what they took). A fleet search that re-routes its
+# phases' plans keeps twice that from its first phase on.
+_REPORT_S_PER_LEG = 2.5e-5
+_REPORT_S_PER_EDGE = 3.6e-6
 # A fleet search whose routes congest each other stops at the first share of the limit;
 # re-routing the legs of each phase's plan may go on until the second. One whose routes
 # cannot (no graph, no AGV traffic) re-routes nothing and takes _SOLVE_SHARE. Re-routing
@@ -90,6 +96,9 @@ class _Phase:
 
     def remaining(self) -> float:
         return self.stop.remaining()
+
+    def cut_short(self) -> bool:
+        return self.outer and self.stop.cut_short()
 
     def add_work(self, steps: int) -> None:
         self.stop.add_work(steps)
@@ -266,7 +275,7 @@ class Planner:
             criteria = stop(_FLEET_SOLVE_SHARE if congests else _SOLVE_SHARE)
             routes, unassigned, iterations, ants, stopped = self._plan_fleet(
                 problem, request, eta, beta, criteria, schedule(criteria), seed, congests,
-                deadline=start + budget * _FLEET_REROUTE_SHARE - reserve,
+                deadline=start + budget * _FLEET_REROUTE_SHARE - reserve, reserve=reserve,
                 heard=heard if on_progress is not None else None, respond=respond,
             )
 
@@ -275,7 +284,8 @@ class Planner:
                  problem.n - 1, response.totals.agvs_used, response.solver.elapsed_ms, response.totals.cost)
         return response
 
-    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, congests, deadline, heard, respond):
+    def _plan_fleet(self, problem, request, eta, beta, stop, schedule, seed, congests, deadline, reserve, heard,
+                    respond):
         agvs = request.agvs
         moving = underway(problem, request)
         data, unassigned = fleet.fleet_data(problem, request, moving)
@@ -334,6 +344,8 @@ class Planner:
         phase_clock = _first_cooling(stop, schedule)
         limit = next(c for c in stop.criteria if isinstance(c, MaxRuntime))
         longest = 0.0  # the longest re-routing of a phase's plan so far
+        kept = reserve  # the time kept for the report
+        needed = 0.0
         for phase, until in enumerate(bounds):
             if until is not None and phase > 0 and phase_clock() >= until:
                 continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
@@ -358,6 +370,12 @@ class Planner:
                 began = time.perf_counter()
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 longest = max(longest, time.perf_counter() - began)
+                # The report's time, from the legs of the largest plan so far, replaces the
+                # per-stop bound it was kept by: the rest goes back to the search.
+                needed = max(needed, min(reserve, report_seconds(routes)))
+                limit.seconds += kept - needed
+                deadline += kept - needed
+                kept = needed
                 # Re-routing keeps every service start that was on time on time, and a late route's
                 # legs unless a path makes it on time: its lateness is at most the search's.
                 cost += plan_penalties(data, plans)
@@ -406,6 +424,14 @@ class Planner:
             beta=beta if beta is not None else ColonyParams.beta,
             lin_kernighan=not converging,
         )
+
+
+def report_seconds(routes: list[PlannedRoute]) -> float:
+    """Twice the time the report of these routes, their legs on their arcs, is expected to
+    take (``_REPORT_S_PER_LEG``, ``_REPORT_S_PER_EDGE``)."""
+    legs = sum(len(r.places) - 1 for r in routes if r.moves)
+    edges = sum(len(a) for r in routes if r.moves and r.arcs for a in r.arcs)
+    return 2.0 * (_REPORT_S_PER_LEG * legs + _REPORT_S_PER_EDGE * edges)
 
 
 def reported_stops(problem: Problem, request: PlanRequest) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import time
 
 import numpy as np
 import pytest
@@ -206,3 +207,39 @@ def test_local_search_never_worsens_and_keeps_capacity(congested):
         local_search(data, s, x, nbr, custs, 20)
         assert plan_cost(s) <= before + 1e-9
         assert (s.load <= data.v_cap + 1e-9).all()
+
+
+class _CutShort:
+    """A time limit that ends the search after its first round with 50 ms left, as
+    MaxRuntime does when another round would overrun it; it counts the steps it hears of."""
+
+    def __init__(self):
+        self.steps, self.end = 0, None
+
+    def __call__(self, best_cost: float) -> bool:
+        self.end = time.perf_counter() + 0.05
+        return True
+
+    def cut_short(self) -> bool:
+        return True
+
+    def remaining(self) -> float:
+        return self.end - time.perf_counter() if self.end is not None else 1.0
+
+    def progress(self) -> float:
+        return 0.5
+
+    def add_work(self, steps: int) -> None:
+        self.steps += steps
+
+
+def test_the_rest_of_a_time_limit_cut_a_round_short_goes_to_the_annealing():
+    """Where the time limit ends the search a round early, the annealing runs on for the
+    rest of it (the chain grows with the steps that fit), and the plan stays feasible."""
+    data, cost, demand = _cvrp(3, n=40)
+    stop = _CutShort()
+    res = solve_fleet(data, None, FleetParams(chain=200), stop, seed=1)
+    assert res.iterations == 1 and stop.steps > 200  # the round's 200 steps and the rest
+    for stops in res.routes:
+        assert demand[stops, 0].sum() <= 10
+    assert sorted([x for r in res.routes for x in r] + res.unserved) == list(range(1, 41))

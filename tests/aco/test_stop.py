@@ -7,7 +7,7 @@ import time
 import pytest
 
 from service.aco import MaxIterations, MultipleCriteria, NoImprovement
-from service.aco.stop import MaxRuntime, progress
+from service.aco.stop import MaxRuntime, cut_short, progress
 
 
 def test_max_iterations_stops_after_exactly_that_many():
@@ -80,3 +80,20 @@ def test_coolings_refuse_bad_settings():
     for bad in ({"first": 0}, {"first": 10, "growth": 0.5}, {"first": 10, "tolerance": -1.0}):
         with pytest.raises(ValueError):
             Coolings(**bad)
+
+
+def test_a_time_limit_says_when_it_cut_the_search_a_round_short():
+    """cut_short: the time limit stopped the search with time left (another round as long
+    as the last would overrun it), and no other criterion said stop."""
+    limit = MaxRuntime(0.2)
+    time.sleep(0.15)  # a round of 150 ms, 50 ms left
+    assert limit(1.0) and cut_short(limit)
+    assert not MaxRuntime(10.0)(1.0) and not cut_short(MaxRuntime(10.0))
+    spent = MaxRuntime(0.0)
+    assert spent(1.0) and not cut_short(spent)  # no time left to give
+    both = MultipleCriteria([MaxRuntime(0.2), MaxIterations(1)])
+    time.sleep(0.15)
+    assert both(1.0) and not cut_short(both)  # the iterations ended it as well
+    alone = MultipleCriteria([MaxRuntime(0.2), MaxIterations(5)])
+    time.sleep(0.15)
+    assert alone(1.0) and cut_short(alone)
