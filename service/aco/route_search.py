@@ -47,6 +47,10 @@ from service.aco.insertion import best_insertion, best_order_insertion, blink_ga
 # Unserved customers beyond the removed ones from which a recreate draws its order from a
 # heap instead of sorting them all (see ruin_recreate).
 _LAZY_FROM = 32
+# Of the recreates that choose among unserved orders, the share that takes those nearest
+# the ruin first: on the re-plan bench's tuning seed, 200 ms plans of the backlog cost
+# 1.024 of a 5 s plan with none, 1.0024 with 0.5 and 1.012 with all (the same 5 s plans).
+_NEAR_RUIN = 0.5
 
 # ------------------------------------------------------------------ moves
 
@@ -578,9 +582,9 @@ def _route_ok(d, s, r):  # pragma: no cover
 
 
 @kernel
-def _recreate_keys(d, pending, keys, np_, how):  # pragma: no cover
+def _recreate_keys(d, pending, keys, np_, how, near):  # pragma: no cover
     """SISR's orders as sort keys: random, largest demand, farthest from / nearest to
-    place 0; higher priority always first."""
+    place 0, or (4) nearest to place ``near`` both ways; higher priority always first."""
     for q in range(np_):
         lx = d.loc[pending[q]]
         if how == 0:
@@ -589,8 +593,10 @@ def _recreate_keys(d, pending, keys, np_, how):  # pragma: no cover
             key = -(d.demand[lx, 0] + d.demand[lx, 1])
         elif how == 2:
             key = -d.cost[0, lx]
-        else:
+        elif how == 3:
             key = d.cost[0, lx]
+        else:
+            key = d.cost[near, lx] + d.cost[lx, near]
         keys[q] = key - 1e12 * d.priority[lx]
 
 
@@ -749,6 +755,7 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         # Ruin: strings from routes near a random served customer.
         served = 0
         nonempty = 0
+        seed_c = -1
         for r in range(k):
             served += s.rlen[r]
             if s.rlen[r] > 0:
@@ -757,7 +764,6 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
             ls_max = min(float(max_string), served / nonempty)
             ks_max = 4.0 * avg_removed / (1.0 + ls_max) - 1.0
             ks = int(np.random.random() * ks_max) + 1
-            seed_c = -1
             while seed_c < 0:
                 cand = custs[np.random.randint(custs.shape[0])]
                 if s.route[cand] >= 0:
@@ -834,13 +840,19 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         np_ = _dedupe(pending, removed, np_, x.mark)
         r_ = np.random.random() * 11.0
         how = 0 if r_ < 4 else (1 if r_ < 8 else (2 if r_ < 10 else 3))
-        _recreate_keys(d, pending, x.keys, np_, how)
+        # Where orders beyond the removed are unserved, the recreate chooses which to serve,
+        # and SISR's orders put back whichever come first wherever they fit: half the
+        # steps take those nearest the ruin's seed first instead, which trades an order for
+        # its neighbours on the routes just ruined.
+        if not paired and np_ > removed and seed_c >= 0 and np.random.random() < _NEAR_RUIN:
+            how = 4
+        _recreate_keys(d, pending, x.keys, np_, how, d.loc[seed_c] if seed_c >= 0 else 0)
+        lazy = not paired and np_ - removed >= _LAZY_FROM
         # Where the fleet is full, most of the unserved fit no route: a step of a 300-order
         # re-plan on 30 AGVs sorted 190 pending customers to insert about ten (72 us a step
         # against 8 on a fleet that serves all). With many unserved the order is drawn
         # lazily from a heap and ends once no route has room for any customer left; a
         # step with few sorts them, as before.
-        lazy = not paired and np_ - removed >= _LAZY_FROM
         if lazy:
             _heapify(x.keys, pending, np_)
             _least_demand(d, pending, np_, x.least)

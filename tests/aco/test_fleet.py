@@ -243,3 +243,16 @@ def test_the_rest_of_a_time_limit_cut_a_round_short_goes_to_the_annealing():
     for stops in res.routes:
         assert demand[stops, 0].sum() <= 10
     assert sorted([x for r in res.routes for x in r] + res.unserved) == list(range(1, 41))
+
+
+def test_a_recreate_can_take_the_orders_nearest_its_ruin_first():
+    """_recreate_keys' fifth order: by cost to and from the ruin's seed, both ways."""
+    from service.aco.route_search import _recreate_keys
+
+    data, cost, _ = _cvrp(4, n=12, asymmetric=True)
+    pending = np.arange(1, 13, dtype=np.int32)
+    keys = np.empty(12)
+    _recreate_keys(data, pending, keys, 12, 4, 5)
+    near = data.loc[pending]
+    np.testing.assert_allclose(keys, cost[5, near] + cost[near, 5] - 1e12)  # priority 1: all alike
+    assert np.argmin(keys) == 4  # the seed itself first
