@@ -161,7 +161,7 @@ def arc_between(indptr, indices, u, v):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def dijkstra_into(indptr, indices, w, source, target, limit, dist, pred, heap_d, heap_v,
-              arc_a, arc_b, sum_a, sum_b):  # pragma: no cover
+                  arc_a, arc_b, sum_a, sum_b):  # pragma: no cover
     """Dijkstra from ``source`` into the row arrays ``dist`` (inf) and ``pred`` (-1: the
     arc into each node on its path), with a binary heap; stops once ``target`` (-1:
     none) is settled or costs reach ``limit``.
