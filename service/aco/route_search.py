@@ -47,7 +47,7 @@ from service.aco.insertion import best_insertion, best_order_insertion, blink_ga
 # Unserved customers beyond the removed ones from which a recreate draws its order from a
 # heap instead of sorting them all (see ruin_recreate).
 _LAZY_FROM = 32
-# Of the recreates that choose among unserved orders, the share that takes those nearest
+# Of the recreates that choose among many unserved orders, the share that takes those nearest
 # the ruin first: on the re-plan bench's tuning seed, 200 ms plans of the backlog cost
 # 1.024 of a 5 s plan with none, 1.0024 with 0.5 and 1.012 with all (the same 5 s plans).
 _NEAR_RUIN = 0.5
@@ -840,14 +840,15 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         np_ = _dedupe(pending, removed, np_, x.mark)
         r_ = np.random.random() * 11.0
         how = 0 if r_ < 4 else (1 if r_ < 8 else (2 if r_ < 10 else 3))
-        # Where orders beyond the removed are unserved, the recreate chooses which to serve,
+        lazy = not paired and np_ - removed >= _LAZY_FROM
+        # Where the fleet cannot serve every order, the recreate chooses which to serve,
         # and SISR's orders put back whichever come first wherever they fit: half the
         # steps take those nearest the ruin's seed first instead, which trades an order for
-        # its neighbours on the routes just ruined.
-        if not paired and np_ > removed and seed_c >= 0 and np.random.random() < _NEAR_RUIN:
+        # its neighbours on the routes just ruined. (Where a few are unserved for their
+        # windows, as on Solomon's R1, the same order made plans worse.)
+        if lazy and seed_c >= 0 and np.random.random() < _NEAR_RUIN:
             how = 4
         _recreate_keys(d, pending, x.keys, np_, how, d.loc[seed_c] if seed_c >= 0 else 0)
-        lazy = not paired and np_ - removed >= _LAZY_FROM
         # Where the fleet is full, most of the unserved fit no route: a step of a 300-order
         # re-plan on 30 AGVs sorted 190 pending customers to insert about ten (72 us a step
         # against 8 on a fleet that serves all). With many unserved the order is drawn
