@@ -13,7 +13,7 @@ from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.planner import Planner, reported_stops
+from service.planning.planner import Planner, report_seconds, reported_stops
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
@@ -371,3 +371,14 @@ def test_a_seeded_fleet_plan_bounded_by_iterations_does_not_depend_on_the_clock(
     again = plan(planner, body)
     assert [r["stops"] for r in again["routes"]] == [r["stops"] for r in first["routes"]]
     assert again["totals"]["cost"] == first["totals"]["cost"]
+
+
+def test_the_report_reserve_counts_the_legs_and_edge_records_of_moving_routes():
+    """report_seconds: twice 25 us a leg and 3.6 us an edge record, over the routes that
+    move; an idle AGV's route writes nothing."""
+    from service.planning.report import PlannedRoute
+
+    routes = [PlannedRoute(agv="a", places=[0, 3, 4, 0], arcs=[np.arange(5), np.arange(2), np.arange(7)]),
+              PlannedRoute(agv="b", places=[0, 0])]
+    assert report_seconds(routes) == pytest.approx(2 * (25e-6 * 3 + 3.6e-6 * 14))
+    assert report_seconds([routes[1]]) == 0.0
