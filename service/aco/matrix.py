@@ -61,8 +61,7 @@ def sorted_columns(score: np.ndarray, cols: np.ndarray, own_first: bool) -> np.n
     compiled pass puts each run of equal scores back in column order."""
     keys = score[:, cols]
     if own_first:
-        rows, at = np.nonzero(cols[None, :] == np.arange(score.shape[0])[:, None])
-        keys[rows, at] = -np.inf
+        keys[cols, np.arange(len(cols))] = -np.inf  # row cols[q] holds its own column at q
     order = np.argsort(keys, axis=1)
     _ties_in_order(keys, order)
     return cols[order].astype(np.int32)

@@ -235,7 +235,6 @@ def best_response_legs(indptr, indices, tail, length, congestion, priced, diviso
     none = np.zeros(0)
     out = np.empty(max(16, 2 * leg_arcs.shape[0]), np.int64)
     out_ptr = np.zeros(n_legs + 1, np.int64)
-    trial = leg_times.copy()
     changed = False
     for k in range(n_legs):
         lo, hi = leg_ptr[k], leg_ptr[k + 1]
@@ -266,11 +265,11 @@ def best_response_legs(indptr, indices, tail, length, congestion, priced, diviso
                     new_len += length[path[q]]
                     new_time += super_time[path[q]]
                 taken = route_length + (new_len - old_len) <= max_length + eps
-                if taken and timed:
-                    trial[k] = new_time
-                    taken = _on_time(places, trial, ready, due, service, t_start, t_end, pace, eps)
+                if taken and timed:  # the route's clock with the new leg, put back where it is late
+                    old_time, leg_times[k] = leg_times[k], new_time
+                    taken = route_on_time(places, leg_times, ready, due, service, t_start, t_end, pace, eps)
                     if not taken:
-                        trial[k] = leg_times[k]
+                        leg_times[k] = old_time
                 if taken:
                     leg_times[k] = new_time
                     route_length += new_len - old_len
@@ -291,7 +290,7 @@ def best_response_legs(indptr, indices, tail, length, congestion, priced, diviso
 
 
 @nb.njit(cache=True, nogil=True)
-def _on_time(places, leg_times, ready, due, service, t_start, t_end, pace, eps):  # pragma: no cover
+def route_on_time(places, leg_times, ready, due, service, t_start, t_end, pace, eps):  # pragma: no cover
     """Is a route through ``places``, its legs taking ``leg_times``, inside every stop's
     window (waiting allowed) and back by ``t_end``?"""
     t = t_start

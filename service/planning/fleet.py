@@ -29,7 +29,7 @@ import numpy as np
 
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
-from service.domain.contraction import best_response_legs, leg_super_arcs
+from service.domain.contraction import best_response_legs, leg_super_arcs, route_on_time
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import EdgePosition, PlanRequest, Unassigned
@@ -319,14 +319,9 @@ class LegClock:
 
     def on_time(self, k: int, places: list[int], leg_times: list[float]) -> bool:
         """Is AGV k's route through ``places``, legs taking ``leg_times``, inside every window
-        and its shift?"""
-        t, pace = self.shift[k, 0], self.pace[k]
-        for p, dt in zip(places[1:-1], leg_times):
-            t = max(self.ready[p], t + pace * dt)
-            if t > self.due[p] + _EPS:
-                return False
-            t += self.service[p]
-        return t + pace * leg_times[-1] <= self.shift[k, 1] + _EPS
+        and its shift? (The check re-routing makes inside its compiled sweep.)"""
+        return route_on_time(np.asarray(places, np.int64), np.asarray(leg_times, np.float64), self.ready, self.due,
+                             self.service, self.shift[k, 0], self.shift[k, 1], self.pace[k], _EPS)
 
 
 def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float],
@@ -392,7 +387,7 @@ def reroute_legs(
         ends.append((paths.nodes[places[:-1]], paths.nodes[places[1:]], places))
         divisors.append(gamma * ((special[places[:-1]] + special[places[1:]]) / 2))
         flat.append((np.cumsum([0] + [len(leg) for leg in ls]), np.concatenate(ls) if ls else np.zeros(0, np.int64)))
-        times.append(np.array([float(super_time[leg].sum()) for leg in ls]))
+        times.append(np.array([clock.leg(leg) for leg in ls]) if timed else np.zeros(len(ls)))
     moved_any = np.zeros(len(routes), np.bool_)
     for _ in range(rounds):
         changed = False

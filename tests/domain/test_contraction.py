@@ -100,7 +100,7 @@ def test_a_best_response_leg_is_a_cheapest_path_that_keeps_the_limits(seed, time
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from service.domain.contraction import _on_time, best_response_legs
+    from service.domain.contraction import best_response_legs, route_on_time
 
     rng = np.random.default_rng(seed)
     n = int(rng.integers(3, 25))
@@ -126,7 +126,7 @@ def test_a_best_response_leg_is_a_cheapest_path_that_keeps_the_limits(seed, time
     ready, service = np.zeros(n_legs + 1), np.zeros(n_legs + 1)
     due = np.concatenate([[0.0], due[:-1], [np.inf]])
     t_end = float(times.sum() + rng.uniform(0, 2))
-    on_time_before = _on_time(places, times, ready, due, service, 0.0, t_end, 1.0, 1e-9)
+    on_time_before = route_on_time(places, times, ready, due, service, 0.0, t_end, 1.0, 1e-9)
 
     new_ptr, new_arcs, changed, new_length = best_response_legs(
         indptr, indices, tail, length, congestion, priced, divisor, np.array(sources), np.array(targets),
@@ -140,7 +140,7 @@ def test_a_best_response_leg_is_a_cheapest_path_that_keeps_the_limits(seed, time
     if changed:
         assert new_length <= max(max_length, route_length) + 1e-9
     if timed and changed and on_time_before:
-        assert _on_time(places, np.array([super_time[leg].sum() for leg in new_legs]), ready, due, service,
+        assert route_on_time(places, np.array([super_time[leg].sum() for leg in new_legs]), ready, due, service,
                         0.0, t_end, 1.0, 1e-9)
     for k, (old, new) in enumerate(zip(legs, new_legs)):
         assert tail[new[0]] == sources[k] and indices[new[-1]] == targets[k]
