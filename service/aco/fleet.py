@@ -18,7 +18,9 @@ import numpy as np
 
 from service.aco.colony import _normalise_eta
 from service.aco.matrix import best_k_into, sorted_columns
-from service.aco.route_search import construct, drop_late_orders, local_search, order_descent, ruin_recreate
+from service.aco.route_search import (
+    construct, drop_late_orders, insert_unserved, local_search, order_descent, ruin_recreate,
+)
 from service.aco.routes import (
     FleetData,
     Sol,
@@ -184,6 +186,7 @@ def solve_fleet(
         set_routes(data, best, initial)
         if paired:  # an order's pick left without its drop may have made a route late or full
             drop_late_orders(data, best)
+        insert_unserved(data, best, scratch, custs)
         take(data, best, cur)
         have_best = True
     stale = iteration = 0

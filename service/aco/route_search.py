@@ -718,6 +718,46 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
 
 
 @kernel
+def insert_unserved(d, s, x, custs):  # pragma: no cover
+    """Serve what fits of ``s``'s unserved customers, each at its cheapest place (no
+    blinks), those of most demand first. Returns how many it placed.
+
+    A warm start is the baseline less the orders that are new since it: without them it
+    loses to any ant's plan on the objective's first key (cargo served), and the search
+    would start from the ants' instead. Repaired, it keeps the baseline's routes."""
+    n = 0
+    for q in range(custs.shape[0]):
+        z = custs[q]
+        if s.route[z] < 0 and d.pck[z] < 0:  # a drop goes in with its pick
+            x.pending[n] = z
+            n += 1
+    if n == 0:
+        return 0
+    _recreate_keys(d, x.pending, x.keys, n, 1, 0)
+    _shell_sort(x.keys, x.pending, n)
+    placed = 0
+    n_empty = _empty_routes(d, s, x)
+    for q in range(n):
+        z = x.pending[q]
+        if d.dlv[z] >= 0:
+            a, b, _delta = best_order_insertion(d, s, z, 0.0, n_empty, x.empties)
+        else:
+            a, _delta = best_insertion(d, s, z, 0.0, n_empty, x.empties)
+            b = -1
+        if a < 0:
+            continue
+        opened = s.rlen[s.route[a]] == 0
+        if b >= 0:
+            insert_order(d, s, z, a, b)
+        else:
+            insert(d, s, z, a)
+        placed += 1
+        if opened:
+            n_empty = _empty_routes(d, s, x)
+    return placed
+
+
+@kernel
 def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
                   avg_removed, max_string, blink, seed, split_rate, split_depth):  # pragma: no cover
     """A simulated-annealing chain of SISR ruin-and-recreate steps from ``s``.

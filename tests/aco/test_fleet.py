@@ -10,8 +10,8 @@ import pytest
 
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, _customer_lists, solve_fleet
-from service.aco.route_search import _heap_pop, _heapify, construct, local_search, ruin_recreate
-from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount, take
+from service.aco.route_search import _heap_pop, _heapify, construct, insert_unserved, local_search, ruin_recreate
+from service.aco.routes import copy_sol, get_routes, make_data, new_scratch, new_sol, plan_cost, recount, set_routes, take
 from service.domain.cost import expert_heuristic
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
@@ -256,3 +256,30 @@ def test_a_recreate_can_take_the_orders_nearest_its_ruin_first():
     near = data.loc[pending]
     np.testing.assert_allclose(keys, cost[5, near] + cost[near, 5] - 1e12)  # priority 1: all alike
     assert np.argmin(keys) == 4  # the seed itself first
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_warm_start_serves_its_new_customers_around_the_baseline(seed):
+    """The baseline less its new customers gets them at their cheapest places, the
+    baseline's stops kept in their routes and order, and its sums those of a recount."""
+    data, cost, demand = _cvrp(seed, n=12)
+    s = new_sol(data)
+    baseline, load = [[], [], []], np.zeros(3)
+    for x in range(1, 9):  # 9-12 are new
+        r = int(np.argmin(load))
+        if load[r] + demand[x, 0] <= 10:
+            baseline[r].append(x)
+            load[r] += demand[x, 0]
+    set_routes(data, s, baseline)
+    placed = insert_unserved(data, s, new_scratch(data), np.arange(1, 13, dtype=np.int32))
+    routes = get_routes(data, s)
+    for before, after in zip(baseline, routes):
+        assert [x for x in after if x in before] == before
+    served = {x for r in routes for x in r}
+    assert placed == len(served) - sum(map(len, baseline))
+    for x in set(range(9, 13)) - served:  # left only where no route has the room
+        assert all(demand[r, 0].sum() + demand[x, 0] > 10 for r in map(np.array, routes))
+    check = new_sol(data)
+    copy_sol(s, check)
+    recount(data, check)
+    assert np.allclose(s.rcost, check.rcost) and np.allclose(s.obj, check.obj)
