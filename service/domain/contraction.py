@@ -205,6 +205,46 @@ def leg_super_arcs(c: Contracted, paths: PlacePaths, i: int, j: int) -> np.ndarr
 
 
 @nb.njit(cache=True, nogil=True)
+def tree_sums(pred, tail, value, nodes):  # pragma: no cover
+    """(P, P): the per-super-arc ``value`` summed along each place's tree (``pred``, as
+    :class:`PlacePaths` keeps it) to every place's node; inf where no path arrives.
+
+    Each node's sum is its tree predecessor's plus its arc's, from the source outward, as
+    the search that grew the tree summed its figures: the same numbers as searching again
+    on the same weights, in one pass over the tree instead of a search."""
+    s, n = pred.shape
+    t = nodes.shape[0]
+    out = np.empty((s, t))
+    acc = np.empty(n)
+    known = np.zeros(n, np.bool_)
+    stack = np.empty(n, np.int64)
+    for k in range(s):
+        known[:] = False
+        acc[nodes[k]] = 0.0
+        known[nodes[k]] = True
+        for q in range(t):
+            v = nodes[q]
+            top = 0
+            while not known[v]:
+                a = pred[k, v]
+                stack[top] = v
+                top += 1
+                if a < 0:  # no path arrives: neither here nor below it
+                    acc[v] = np.inf
+                    known[v] = True
+                    top -= 1
+                    break
+                v = tail[a]
+            while top > 0:
+                top -= 1
+                u = stack[top]
+                acc[u] = acc[tail[pred[k, u]]] + value[pred[k, u]]
+                known[u] = True
+            out[k, q] = acc[nodes[q]]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
 def best_response_legs(indptr, indices, tail, length, congestion, priced, divisor, sources, targets,
                        leg_ptr, leg_arcs, route_length, max_length, eps,
                        timed, super_time, leg_times, places, ready, due, service, t_start, t_end,

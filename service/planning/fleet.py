@@ -29,7 +29,7 @@ import numpy as np
 
 from service.aco.routes import FleetData, make_data
 from service.domain import cost as cm
-from service.domain.contraction import best_response_legs, leg_super_arcs, route_on_time
+from service.domain.contraction import best_response_legs, leg_super_arcs, route_on_time, tree_sums
 from service.domain.graph import dijkstra_places
 from service.domain.problem import Problem
 from service.domain.schemas import EdgePosition, PlanRequest, Unassigned
@@ -254,10 +254,13 @@ class CongestionPrices:
         """``base`` (customers, vehicles, limits) over the priced leg costs and distances."""
         c, paths, m = self.problem.contracted, self.problem.paths, self.request.cost_model
         price = 2.0 * self.w_chain[c.chain] * (self.mean[c.chain] if self.mean is not None else 0.0)
-        routing = c.weight if self.static_paths else c.weight + price
-        distance, congestion, _ = dijkstra_places(
-            c.indptr, c.indices, np.ascontiguousarray(routing), c.length,
-            np.ascontiguousarray(c.congestion + price), paths.nodes, paths.nodes)
+        if self.static_paths:  # the paths' trees are the problem's: sum the prices along them
+            distance = paths.distance
+            congestion = tree_sums(paths.pred, c.tail, np.ascontiguousarray(c.congestion + price), paths.nodes)
+        else:
+            distance, congestion, _ = dijkstra_places(
+                c.indptr, c.indices, np.ascontiguousarray(c.weight + price), c.length,
+                np.ascontiguousarray(c.congestion + price), paths.nodes, paths.nodes)
         cost = cm.leg_cost(cm.handling(distance, self.size, self.weight, self.special, m.alpha, m.beta, m.gamma),
                            congestion)
         k = base.cost.shape[0]

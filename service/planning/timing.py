@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.domain.graph import dijkstra_places
+from service.domain.contraction import tree_sums
 from service.domain.problem import Problem
 from service.domain.schemas import Agv, Cargo, PlanRequest
 
@@ -26,9 +26,8 @@ def travel_times(problem: Problem, request: PlanRequest) -> np.ndarray:
         if np.allclose(g.arc_time, g.arc_length / speed, rtol=1e-12, atol=0.0):
             free_flow = problem.distance / speed
         else:  # edges with their own free-flow times: sum them along the same trees
-            free_flow, _, _ = dijkstra_places(c.indptr, c.indices, c.weight,
-                                              np.ascontiguousarray(super_arc_free_flow(problem)),
-                                              c.congestion, paths.nodes, paths.nodes)
+            free_flow = tree_sums(paths.pred, c.tail, np.ascontiguousarray(super_arc_free_flow(problem)),
+                                  paths.nodes)
         return free_flow + problem.congestion
     given = request.matrix.duration if request.matrix is not None else None
     if given is not None:

@@ -11,6 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.config import Settings
+from service.domain.contraction import tree_sums
+from service.domain.graph import dijkstra_places
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request, warehouse_request
@@ -152,3 +154,20 @@ def test_a_best_response_leg_is_a_cheapest_path_that_keeps_the_limits(seed, time
         cheapest = dijkstra(graph, indices=sources[k])[targets[k]]
         assert w[new].sum() == pytest.approx(cheapest, rel=1e-12)
         assert w[new].sum() < w[old].sum() - 1e-9
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_sums_along_the_kept_trees_are_those_a_new_search_makes(name):
+    """Figures summed along each place's stored tree are bit for bit what a search on the
+    same weights sums."""
+    problem = build_problem(PlanRequest.model_validate(CASES[name]))
+    c, paths = problem.contracted, problem.paths
+    value = np.random.default_rng(1).random(len(c.tail)) + c.congestion
+    _, summed, _ = dijkstra_places(c.indptr, c.indices, c.weight, c.length, value, paths.nodes, paths.nodes)
+    assert np.array_equal(tree_sums(paths.pred, c.tail, value, paths.nodes), summed)
+
+
+def test_a_node_no_path_reaches_sums_to_inf():
+    pred = np.array([[-1, 0, 1, -1]], np.int32)  # 0 -> 1 -> 2; 3 unreached
+    out = tree_sums(pred, np.array([0, 1]), np.array([1.0, 2.0]), np.array([0, 1, 2, 3]))
+    assert out.tolist() == [[0.0, 1.0, 3.0, np.inf]]
