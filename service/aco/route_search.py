@@ -720,23 +720,32 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
 @kernel
 def insert_unserved(d, s, x, custs):  # pragma: no cover
     """Serve what fits of ``s``'s unserved customers, each at its cheapest place (no
-    blinks), those of most demand first. Returns how many it placed.
+    blinks), those cheapest to serve in the plan as it was first. Returns how many it placed.
 
     A warm start is the baseline less the orders that are new since it: without them it
     loses to any ant's plan on the objective's first key (cargo served), and the search
-    would start from the ants' instead. Repaired, it keeps the baseline's routes."""
+    would start from the ants' instead. Repaired, it keeps the baseline's routes. Where the
+    fleet cannot serve them all, the cheapest first choose which: the orders nearest the
+    AGVs' routes and starts (largest demand first, as SISR's recreate may order them,
+    started a 200 ms re-plan of a full fleet 3-8% above a plan from scratch)."""
     n = 0
+    n_empty = _empty_routes(d, s, x)
     for q in range(custs.shape[0]):
         z = custs[q]
         if s.route[z] < 0 and d.pck[z] < 0:  # a drop goes in with its pick
+            if d.dlv[z] >= 0:
+                a, b, delta = best_order_insertion(d, s, z, 0.0, n_empty, x.empties)
+            else:
+                a, delta = best_insertion(d, s, z, 0.0, n_empty, x.empties)
+            if a < 0:
+                continue  # fits nowhere now, and the plan only fills up
             x.pending[n] = z
+            x.keys[n] = delta - 1e12 * d.priority[d.loc[z]]
             n += 1
     if n == 0:
         return 0
-    _recreate_keys(d, x.pending, x.keys, n, 1, 0)
     _shell_sort(x.keys, x.pending, n)
     placed = 0
-    n_empty = _empty_routes(d, s, x)
     for q in range(n):
         z = x.pending[q]
         if d.dlv[z] >= 0:
