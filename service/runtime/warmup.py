@@ -40,6 +40,23 @@ REQUESTS = [
         "agvs": [{"id": k, "capacity": {"weight": 9, "items": 5}} for k in range(3)],
         "solver": {"iterations": 2, "seed": 1},
     },
+    # The same fleet with a clock (windows, a transport order, edges with their own times):
+    # its prices and travel times are summed along the problem's trees, and its legs
+    # re-route inside their windows (before this entry, compiled in the first such plan).
+    {
+        "warehouse": {
+            "nodes": [{"id": i, "x": i % 6, "y": 0, "z": 4 * (i // 6)} for i in range(12)],
+            "edges": [{"source": i, "target": i + 1, "traffic": 1, "free_flow_time": 1.5} for i in range(11) if i != 5]
+            + [{"source": 0, "target": 6, "capacity": 2}, {"source": 5, "target": 11, "directed": True}],
+        },
+        "depot": 0,
+        "cargo": [{"id": f"c{i}", "node": i, "weight": 1 + i % 3, "window": {"ready": 0, "due": 400}}
+                  for i in range(1, 11)] + [{"id": "c11", "node": 11, "deliver_to": 3}],
+        "agvs": [{"id": k, "capacity": {"weight": 9, "items": 5}, "shift": {"start": 0, "end": 500}}
+                 for k in range(3)],
+        "cost_model": {"service_time": 2},
+        "solver": {"iterations": 2, "seed": 1},
+    },
 ]
 
 
