@@ -32,6 +32,7 @@ from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute, report
 from service.planning.timing import travel_times
+from service.runtime import warmup
 
 _SCALE = 1000
 
@@ -104,7 +105,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     planner = Planner(Settings(warmup=False))
-    planner.plan(PlanRequest.model_validate(transport_request(args.sets[0], 0, {"time_limit_ms": 300})))  # compile
+    # Compile as the service does before it reports ready: a time-limited plan alone compiles
+    # only what its search reaches before its deadline (with an empty cache, the first 5 s
+    # plan answered after 8.3 s).
+    warmup.compile_kernels(planner)
+    planner.plan(PlanRequest.model_validate(transport_request(args.sets[0], 0, {"time_limit_ms": 300})))
     rows = []
     for name in args.sets:
         for seed in args.seeds:
