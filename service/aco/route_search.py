@@ -726,8 +726,8 @@ def insert_unserved(d, s, x, custs):  # pragma: no cover
     loses to any ant's plan on the objective's first key (cargo served), and the search
     would start from the ants' instead. Repaired, it keeps the baseline's routes. Where the
     fleet cannot serve them all, the cheapest first choose which: the orders nearest the
-    AGVs' routes and starts (largest demand first, as SISR's recreate may order them,
-    started a 200 ms re-plan of a full fleet 3-8% above a plan from scratch)."""
+    AGVs' routes and starts (largest demand first, one of SISR's recreate orders, made the
+    200 ms re-plans of full fleets worse: bench/RESULTS.md, issue 23)."""
     n = 0
     n_empty = _empty_routes(d, s, x)
     for q in range(custs.shape[0]):
