@@ -717,52 +717,89 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
     s.obj[1] = dropped
 
 
+# Position scans the greedy of insert_unserved may make at most (candidates x candidates x
+# positions): past it, one scan per candidate ranks them all (a 1,000-cargo re-plan with 500
+# new orders would otherwise price 150 million positions).
+_GREEDY_SCANS = 2e7
+
+
+@kernel
+def _place(d, s, x, z, a, b, n_empty):  # pragma: no cover
+    """Serve z after node a (its drop after b, b >= 0); the empty routes' list, refreshed."""
+    opened = s.rlen[s.route[a]] == 0
+    if b >= 0:
+        insert_order(d, s, z, a, b)
+    else:
+        insert(d, s, z, a)
+    return _empty_routes(d, s, x) if opened else n_empty
+
+
+@kernel
+def _cheapest(d, s, x, z, n_empty):  # pragma: no cover
+    """z's cheapest place (a, b, delta), a transport order's pick and drop (b = -1: none)."""
+    if d.dlv[z] >= 0:
+        return best_order_insertion(d, s, z, 0.0, n_empty, x.empties)
+    a, delta = best_insertion(d, s, z, 0.0, n_empty, x.empties)
+    return a, -1, delta
+
+
 @kernel
 def insert_unserved(d, s, x, custs):  # pragma: no cover
     """Serve what fits of ``s``'s unserved customers, each at its cheapest place (no
-    blinks), those cheapest to serve in the plan as it was first. Returns how many it placed.
+    blinks), the cheapest insertion of all first, again and again. Returns how many it
+    placed.
 
     A warm start is the baseline less the orders that are new since it: without them it
     loses to any ant's plan on the objective's first key (cargo served), and the search
     would start from the ants' instead. Repaired, it keeps the baseline's routes. Where the
-    fleet cannot serve them all, the cheapest first choose which: the orders nearest the
-    AGVs' routes and starts (largest demand first, one of SISR's recreate orders, made the
-    200 ms re-plans of full fleets worse: bench/RESULTS.md, issue 23)."""
+    fleet cannot serve them all, the greedy chooses which, and an order placed makes its
+    neighbours cheap to place beside it (bench/RESULTS.md, issue 23: largest demand first,
+    one of SISR's recreate orders, made 200 ms re-plans of full fleets worse, and one
+    ranking of the candidates by their cost in the plan as it was, better but not as good).
+    Where that greedy would price too many positions, the one ranking it is."""
     n = 0
     n_empty = _empty_routes(d, s, x)
+    positions = 0
+    for r in range(d.v_cap.shape[0]):
+        positions += s.rlen[r] + 1
     for q in range(custs.shape[0]):
         z = custs[q]
         if s.route[z] < 0 and d.pck[z] < 0:  # a drop goes in with its pick
-            if d.dlv[z] >= 0:
-                a, b, delta = best_order_insertion(d, s, z, 0.0, n_empty, x.empties)
-            else:
-                a, delta = best_insertion(d, s, z, 0.0, n_empty, x.empties)
-            if a < 0:
-                continue  # fits nowhere now, and the plan only fills up
-            x.pending[n] = z
-            x.keys[n] = delta - 1e12 * d.priority[d.loc[z]]
-            n += 1
-    if n == 0:
-        return 0
-    _shell_sort(x.keys, x.pending, n)
+            a, b, delta = _cheapest(d, s, x, z, n_empty)
+            if a >= 0:  # one that fits nowhere now never will: the plan only fills up
+                x.pending[n] = z
+                x.keys[n] = delta - 1e12 * d.priority[d.loc[z]]
+                n += 1
     placed = 0
-    for q in range(n):
-        z = x.pending[q]
-        if d.dlv[z] >= 0:
-            a, b, _delta = best_order_insertion(d, s, z, 0.0, n_empty, x.empties)
-        else:
-            a, _delta = best_insertion(d, s, z, 0.0, n_empty, x.empties)
-            b = -1
-        if a < 0:
-            continue
-        opened = s.rlen[s.route[a]] == 0
-        if b >= 0:
-            insert_order(d, s, z, a, b)
-        else:
-            insert(d, s, z, a)
+    if float(n) * n * positions > _GREEDY_SCANS:
+        _shell_sort(x.keys, x.pending, n)
+        for q in range(n):
+            z = x.pending[q]
+            a, b, _delta = _cheapest(d, s, x, z, n_empty)
+            if a >= 0:
+                n_empty = _place(d, s, x, z, a, b, n_empty)
+                placed += 1
+        return placed
+    while n > 0:
+        best_q, best_a, best_b, best_key = -1, -1, -1, np.inf
+        q = 0
+        while q < n:
+            z = x.pending[q]
+            a, b, delta = _cheapest(d, s, x, z, n_empty)
+            if a < 0:
+                n -= 1
+                x.pending[q] = x.pending[n]
+                continue
+            key = delta - 1e12 * d.priority[d.loc[z]]
+            if key < best_key:
+                best_q, best_a, best_b, best_key = q, a, b, key
+            q += 1
+        if best_q < 0:
+            break
+        n_empty = _place(d, s, x, x.pending[best_q], best_a, best_b, n_empty)
         placed += 1
-        if opened:
-            n_empty = _empty_routes(d, s, x)
+        n -= 1
+        x.pending[best_q] = x.pending[n]
     return placed
 
 

@@ -258,27 +258,45 @@ def test_a_recreate_can_take_the_orders_nearest_its_ruin_first():
     assert np.argmin(keys) == 4  # the seed itself first
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_warm_start_serves_its_new_customers_around_the_baseline(seed):
+def _fleet(seed: int, n: int, k: int, capacity: float):
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n + 1, 2)) * 10
+    cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
+    demand = np.zeros((n + 1, 3))
+    demand[1:, 0] = rng.integers(1, 6, n)
+    demand[1:, 2] = 1
+    cap = np.full((k, 3), np.inf)
+    cap[:, 0] = capacity
+    data = make_data(cost, cost, demand, np.r_[0.0, np.ones(n)], np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
+                     np.full(k, np.inf))
+    return data, demand
+
+
+@pytest.mark.parametrize("seed, n_old, n_new, k, capacity", [
+    (0, 8, 4, 3, 10.0), (1, 8, 4, 3, 10.0), (2, 8, 4, 3, 10.0),  # the greedy, some left for want of room
+    (3, 1000, 150, 20, 200.0),  # too many positions to price again and again: one ranking
+])
+def test_a_warm_start_serves_its_new_customers_around_the_baseline(seed, n_old, n_new, k, capacity):
     """The baseline less its new customers gets them at their cheapest places, the
-    baseline's stops kept in their routes and order, and its sums those of a recount."""
-    data, cost, demand = _cvrp(seed, n=12)
+    baseline's stops kept in their routes and order, what is left fitting nowhere, and
+    its sums those of a recount."""
+    data, demand = _fleet(seed, n_old + n_new, k, capacity)
     s = new_sol(data)
-    baseline, load = [[], [], []], np.zeros(3)
-    for x in range(1, 9):  # 9-12 are new
+    baseline, load = [[] for _ in range(k)], np.zeros(k)
+    for x in range(1, n_old + 1):
         r = int(np.argmin(load))
-        if load[r] + demand[x, 0] <= 10:
+        if load[r] + demand[x, 0] <= capacity:
             baseline[r].append(x)
             load[r] += demand[x, 0]
     set_routes(data, s, baseline)
-    placed = insert_unserved(data, s, new_scratch(data), np.arange(1, 13, dtype=np.int32))
+    placed = insert_unserved(data, s, new_scratch(data), np.arange(1, n_old + n_new + 1, dtype=np.int32))
     routes = get_routes(data, s)
     for before, after in zip(baseline, routes):
         assert [x for x in after if x in before] == before
     served = {x for r in routes for x in r}
-    assert placed == len(served) - sum(map(len, baseline))
-    for x in set(range(9, 13)) - served:  # left only where no route has the room
-        assert all(demand[r, 0].sum() + demand[x, 0] > 10 for r in map(np.array, routes))
+    assert placed == len(served) - sum(map(len, baseline)) > 0
+    for x in set(range(1, n_old + n_new + 1)) - served:  # left only where no route has the room
+        assert all(demand[r, 0].sum() + demand[x, 0] > capacity for r in map(np.array, routes))
     check = new_sol(data)
     copy_sol(s, check)
     recount(data, check)
