@@ -21,7 +21,7 @@ from service.planning.report import PlannedRoute, report
 from tests.aco.chains import chain_on_links_and_arrays
 
 
-def _cvrp(seed: int, n: int = 7, asymmetric: bool = False):
+def _cvrp(seed: int, n: int = 7, asymmetric: bool = False, k: int = 3, capacity: float = 10.0):
     rng = np.random.default_rng(seed)
     xy = rng.random((n + 1, 2)) * 10
     cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
@@ -31,9 +31,8 @@ def _cvrp(seed: int, n: int = 7, asymmetric: bool = False):
     demand[1:, 0] = rng.integers(1, 6, n)
     demand[1:, 2] = 1
     priority = np.r_[0.0, np.ones(n)]
-    k = 3
     cap = np.full((k, 3), np.inf)
-    cap[:, 0] = 10
+    cap[:, 0] = capacity
     data = make_data(cost, cost, demand, priority, np.zeros(k, np.int32), np.zeros(k, np.int32), cap, np.full(k, np.inf))
     return data, cost, demand
 
@@ -108,17 +107,8 @@ def test_a_full_fleet_recreates_until_nothing_fits(seed):
     fit). Such a step's recreate draws its order from a heap and ends once no route has
     room for any customer left. The chain keeps capacities and its sums, and no customer
     it leaves unserved fits any route."""
-    rng = np.random.default_rng(seed)
     n, k = 80, 3
-    xy = rng.random((n + 1, 2)) * 10
-    cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
-    demand = np.zeros((n + 1, 3))
-    demand[1:, 0] = rng.integers(1, 6, n)
-    demand[1:, 2] = 1
-    cap = np.full((k, 3), np.inf)
-    cap[:, 0] = 10
-    data = make_data(cost, cost, demand, np.r_[0.0, np.ones(n)], np.zeros(k, np.int32), np.zeros(k, np.int32),
-                     cap, np.full(k, np.inf))
+    data, cost, demand = _cvrp(seed, n, k=k)
     custs = np.arange(1, n + 1, dtype=np.int32)
     adj = custs[np.argsort(cost[:, 1:], axis=1, kind="stable")].astype(np.int32)
     s, best, check = new_sol(data, by_position=True), new_sol(data), new_sol(data)
@@ -258,20 +248,6 @@ def test_a_recreate_can_take_the_orders_nearest_its_ruin_first():
     assert np.argmin(keys) == 4  # the seed itself first
 
 
-def _fleet(seed: int, n: int, k: int, capacity: float):
-    rng = np.random.default_rng(seed)
-    xy = rng.random((n + 1, 2)) * 10
-    cost = np.sqrt(((xy[:, None] - xy[None]) ** 2).sum(-1))
-    demand = np.zeros((n + 1, 3))
-    demand[1:, 0] = rng.integers(1, 6, n)
-    demand[1:, 2] = 1
-    cap = np.full((k, 3), np.inf)
-    cap[:, 0] = capacity
-    data = make_data(cost, cost, demand, np.r_[0.0, np.ones(n)], np.zeros(k, np.int32), np.zeros(k, np.int32), cap,
-                     np.full(k, np.inf))
-    return data, demand
-
-
 @pytest.mark.parametrize("seed, n_old, n_new, k, capacity", [
     (0, 8, 4, 3, 10.0), (1, 8, 4, 3, 10.0), (2, 8, 4, 3, 10.0),  # the greedy, some left for want of room
     (3, 1000, 150, 20, 200.0),  # too many positions to price again and again: one ranking
@@ -280,7 +256,7 @@ def test_a_warm_start_serves_its_new_customers_around_the_baseline(seed, n_old, 
     """The baseline less its new customers gets them at their cheapest places, the
     baseline's stops kept in their routes and order, what is left fitting nowhere, and
     its sums those of a recount."""
-    data, demand = _fleet(seed, n_old + n_new, k, capacity)
+    data, _, demand = _cvrp(seed, n_old + n_new, k=k, capacity=capacity)
     s = new_sol(data)
     baseline, load = [[] for _ in range(k)], np.zeros(k)
     for x in range(1, n_old + 1):
