@@ -107,9 +107,8 @@ def main(argv: list[str] | None = None) -> None:
     planner = Planner(Settings(warmup=False))
     # Compile as the service does before it reports ready: a time-limited plan alone compiles
     # only what its search reaches before its deadline (with an empty cache, the first 5 s
-    # plan answered after 8.3 s).
+    # plan answered after 8.3 s behind a 300 ms warm-up plan).
     warmup.compile_kernels(planner)
-    planner.plan(PlanRequest.model_validate(transport_request(args.sets[0], 0, {"time_limit_ms": 300})))
     rows = []
     for name in args.sets:
         for seed in args.seeds:
