@@ -131,7 +131,7 @@ def _scan_route(d, s, r, x, best, best_delta, gap, log_keep, arrays, timed, pair
             la = d.loc[a]
             lb = d.loc[b]
             leg = d.cost[la, lb]
-        delta = d.cost[la, lx] + d.cost[lx, lb] - leg
+        delta = d.cost_t[lx, la] + d.cost[lx, lb] - leg
         if soft:
             delta += late_at(d, s.ts[a], a, x, pace)
         if changing:
@@ -147,11 +147,13 @@ def _scan_route(d, s, r, x, best, best_delta, gap, log_keep, arrays, timed, pair
 
 
 @kernel
-def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
+def best_insertion(d, s, x, log_keep, n_empty, empties):  # pragma: no cover
     """Cheapest feasible node to insert customer x after (-1: none), and its delta.
 
-    Each position is skipped with probability ``blink`` (SISR's blinks); the gaps
-    between blinks are drawn geometrically, one random number per blink."""
+    Each position is skipped with SISR's blink rate, given as ``log_keep``, the log of
+    the chance to keep a position (0: no blinks; the caller takes the log once, not once
+    a customer); the gaps between blinks are drawn geometrically, one random number per
+    blink."""
     m = d.cost.shape[0]
     lx = d.loc[x]
     w0 = d.demand[lx, 0]
@@ -163,7 +165,6 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
     paired = d.paired[0]
     soft = d.soft[0]
     changing = d.chg_w[0] > 0
-    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     pinned = d.pin[lx]
     # A solution that keeps its routes as arrays by position (the annealing's) is scanned
@@ -188,7 +189,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
                 continue
             la = s.at_loc[r, i]
             lb = s.at_loc[r, i + 1]
-            delta = d.cost[la, lx] + d.cost[lx, lb] - s.arc[r, i]
+            delta = d.cost_t[lx, la] + d.cost[lx, lb] - s.arc[r, i]
             if delta < best_delta and (
                     not limited or dist_ok(d, s, r, d.dist[la, lx] + d.dist[lx, lb] - d.dist[la, lb])):
                 best_delta = delta
@@ -215,7 +216,7 @@ def best_insertion(d, s, x, blink, n_empty, empties):  # pragma: no cover
 
 
 @kernel
-def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
+def best_order_insertion(d, s, p, log_keep, n_empty, empties):  # pragma: no cover
     """Cheapest feasible places for a transport order: (a, b, delta), its pick to go after
     node a and its drop after node b (b == a: right after the pick); a = -1: none.
 
@@ -233,7 +234,6 @@ def best_order_insertion(d, s, p, blink, n_empty, empties):  # pragma: no cover
     timed = d.timed[0]
     soft = d.soft[0]
     changing = d.chg_w[0] > 0
-    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
     gap = blink_gap(log_keep)
     for r in range(d.v_cap.shape[0]):
         if s.rlen[r] == 0:

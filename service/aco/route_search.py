@@ -830,6 +830,7 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
     best_unserved = best.obj[0]
     best_cost = plan_cost(best)
     improved = 0
+    log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0  # of keeping a position: SISR's blinks
     for it in range(iters):
         temp = t_start * (t_end / t_start) ** (it / max(1, iters - 1)) if t_start > 0 else 0.0
         cur_unserved = s.obj[0]
@@ -948,7 +949,6 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         n_empty = _empty_routes(d, s, x)
         if lazy:
             _most_room(d, s, x.room)
-        log_keep = np.log(1.0 - blink) if blink > 0.0 else 0.0
         for q in range(np_):
             if lazy:
                 z = _heap_pop(x.keys, pending, np_ - q)  # to pending[np_ - q - 1]: the set stays for _undo
@@ -960,9 +960,9 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
             if d.pck[z] >= 0:
                 continue  # a drop goes in with its pick
             if d.dlv[z] >= 0:
-                a, b, _delta = best_order_insertion(d, s, z, blink, n_empty, x.empties)
+                a, b, _delta = best_order_insertion(d, s, z, log_keep, n_empty, x.empties)
             else:
-                a, _delta = best_insertion(d, s, z, blink, n_empty, x.empties)
+                a, _delta = best_insertion(d, s, z, log_keep, n_empty, x.empties)
                 b = -1
             if a < 0:
                 continue

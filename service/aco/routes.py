@@ -48,6 +48,10 @@ class FleetData(NamedTuple):
     """
 
     cost: np.ndarray  # (M, M) float64 leg cost
+    # ... transposed (C-contiguous): an insertion scan prices cost[a, x] for every position a
+    # of a customer x, a column of cost (a cache line per position); as cost_t[x, a] it reads
+    # one row, as it reads cost[x, b] for the leg out of x.
+    cost_t: np.ndarray  # (M, M) float64
     dist: np.ndarray  # (M, M) float64 leg distance (for max_distance)
     demand: np.ndarray  # (M, 3) float64
     priority: np.ndarray  # (M,) float64
@@ -231,8 +235,9 @@ def make_data(
     node_ready[m + 1::2] = -np.inf  # an end sentinel: any time before its shift's end
     node_due = np.concatenate([due, np.repeat(shift[:, 1], 2)])
     node_svc = np.concatenate([service, np.zeros(2 * k)])
+    cost = clean(cost)
     return FleetData(
-        cost=clean(cost), dist=clean(dist),
+        cost=cost, cost_t=np.ascontiguousarray(cost.T), dist=clean(dist),
         demand=np.ascontiguousarray(demand, np.float64),
         priority=np.ascontiguousarray(priority, np.float64),
         loc=loc, v_cap=np.ascontiguousarray(v_cap, np.float64),
