@@ -23,9 +23,12 @@ import numpy as np
 
 from service.aco.routes import (
     EPS,
+    GREEDY_ROUTES,
     NO_WAY,
     better,
+    by_position,
     c,
+    change_at,
     copy_sol,
     dd,
     arrive,
@@ -42,7 +45,9 @@ from service.aco.routes import (
     walk,
     within_cap,
 )
-from service.aco.insertion import best_insertion, best_order_insertion, blink_gap, insert, insert_order, remove
+from service.aco.insertion import (
+    _scan_route, best_insertion, best_order_insertion, blink_gap, fits_between, insert, insert_order, late_at, remove,
+)
 
 # Unserved customers beyond the removed ones from which a recreate draws its order from a
 # heap instead of sorting them all (see ruin_recreate).
@@ -51,6 +56,14 @@ _LAZY_FROM = 32
 # the ruin first: on the re-plan bench's tuning seed, 200 ms plans of the backlog cost
 # 1.024 of a 5 s plan with none, 1.0024 with 0.5 and 1.012 with all (the same 5 s plans).
 _NEAR_RUIN = 0.5
+# ... and the share of them that put back the cheapest insertion of all first, again and
+# again (:func:`_greedy_recreate`, ALNS's greedy insertion). On four backlog states of the
+# tuning seeds, 10,000 steps from the same plan: 1.0-6.6% cheaper plans with 5% of the
+# steps greedy; but a greedy step prices every pending order on every route with room
+# (about 100 us against 15 for a step), and 200 ms re-plans of the twelve tuning states
+# cost 1.0047-1.0066 of a 5 s plan with 5%, 1.013 with 15%, 1.024 with 30% (1.0066-1.0134
+# without).
+_GREEDY = 0.05
 
 # ------------------------------------------------------------------ moves
 
@@ -717,6 +730,103 @@ def _undo(d, s, x, nt, pending, np_, unserved, dropped):  # pragma: no cover
     s.obj[1] = dropped
 
 
+@kernel
+def _with_room(d, s, x, pending, np_, n_empty):  # pragma: no cover
+    """x.perm[:count]: the routes that have room for the least demand among pending[:np_]
+    (non-empty ones, and one empty route per vehicle class); count, or -1 where more than
+    GREEDY_ROUTES have."""
+    _least_demand(d, pending, np_, x.least)
+    count = 0
+    for r in range(d.v_cap.shape[0]):
+        if s.rlen[r] > 0 and fits(d, s, r, x.least[0], x.least[1], x.least[2]):
+            if count == GREEDY_ROUTES:
+                return -1
+            x.perm[count] = r
+            count += 1
+    for q in range(n_empty):
+        r = s.route[x.empties[q]]
+        if fits(d, s, r, x.least[0], x.least[1], x.least[2]):
+            if count == GREEDY_ROUTES:
+                return -1
+            x.perm[count] = r
+            count += 1
+    return count
+
+
+@inline
+def _price_on(d, s, x, q, z, j, r, gap, log_keep, arrays, timed, soft, changing):  # pragma: no cover
+    """x.g_delta / g_place[q, j]: customer z's cheapest place on route r (inf: none)."""
+    lz = d.loc[z]
+    x.g_delta[q, j] = np.inf
+    x.g_place[q, j] = -1
+    if (d.pin[lz] >= 0 and d.pin[lz] != r) or not fits(d, s, r, d.demand[lz, 0], d.demand[lz, 1], d.demand[lz, 2]):
+        return gap
+    if s.rlen[r] == 0:
+        a = d.cost.shape[0] + 2 * r
+        b = a + 1
+        delta = c(d, a, z) + c(d, z, b)
+        if soft:
+            delta += late_at(d, s.ts[a], a, z, d.v_pace[r])
+        if changing:
+            delta += change_at(d, r, a, z, b)
+        if delta < NO_WAY and dist_ok(d, s, r, dd(d, a, z) + dd(d, z, b)) and (
+                not timed or fits_between(d, s, a, z, b, d.v_pace[r])):
+            x.g_delta[q, j] = delta
+            x.g_place[q, j] = a
+        return gap
+    a, delta, gap = _scan_route(d, s, r, z, -1, NO_WAY, gap, log_keep, arrays, timed, False, soft, changing)
+    if a >= 0:
+        x.g_delta[q, j] = delta
+        x.g_place[q, j] = a
+    return gap
+
+
+@kernel
+def _greedy_recreate(d, s, x, pending, np_, nr, log_keep, nt):  # pragma: no cover
+    """Recreate pending[:np_] (customers alone, no transport orders) on the nr routes of
+    x.perm (:func:`_with_room`) by cheapest insertion of all, again and again; returns the
+    routes kept for the undo (:func:`_keep`).
+
+    A table keeps every customer's cheapest place on each of those routes (blinked as
+    SISR's recreate is), and after an insertion into route r only r's column is priced
+    again: where a full fleet has room on a few routes only, one step prices about
+    (customers x routes with room x their positions) once and r again per insertion. The
+    set pending[:np_] stays, as :func:`_undo` needs it (the inserted ones at its end)."""
+    timed = d.timed[0]
+    soft = d.soft[0]
+    changing = d.chg_w[0] > 0
+    arrays = by_position(s)
+    for q in range(np_):
+        gap = blink_gap(log_keep)
+        for j in range(nr):
+            gap = _price_on(d, s, x, q, pending[q], j, x.perm[j], gap, log_keep, arrays, timed, soft, changing)
+    n = np_
+    while n > 0:
+        top = -1
+        top_j = 0
+        top_key = np.inf
+        for q in range(n):  # higher priority first, then the cheapest
+            bonus = 1e12 * d.priority[d.loc[pending[q]]]
+            for j in range(nr):
+                if x.g_delta[q, j] < np.inf and x.g_delta[q, j] - bonus < top_key:
+                    top, top_j, top_key = q, j, x.g_delta[q, j] - bonus
+        if top < 0:
+            break  # nothing left fits
+        z = pending[top]
+        r = x.perm[top_j]
+        nt = _keep(d, s, x, r, nt)
+        insert(d, s, z, x.g_place[top, top_j])
+        n -= 1
+        pending[top] = pending[n]
+        pending[n] = z
+        for j in range(nr):
+            x.g_delta[top, j] = x.g_delta[n, j]
+            x.g_place[top, j] = x.g_place[n, j]
+        for q in range(n):
+            _price_on(d, s, x, q, pending[q], top_j, r, 1 << 62, log_keep, arrays, timed, soft, changing)
+    return nt
+
+
 # Position scans the greedy of insert_unserved may make at most (candidates x candidates x
 # positions): past it, one scan per candidate ranks them all (a 1,000-cargo re-plan with 500
 # new orders would otherwise price 150 million positions).
@@ -935,50 +1045,56 @@ def ruin_recreate(d, s, best, x, adj, custs, iters, t_start, t_end,
         # windows, as on Solomon's R1, the same order made plans worse.)
         if lazy and seed_c >= 0 and np.random.random() < _NEAR_RUIN:
             how = 4
-        _recreate_keys(d, pending, x.keys, np_, how, d.loc[seed_c] if seed_c >= 0 else 0)
-        # Where the fleet is full, most of the unserved fit no route: a step of a 300-order
-        # re-plan on 30 AGVs sorted 190 pending customers to insert about ten (72 us a step
-        # against 8 on a fleet that serves all). With many unserved the order is drawn
-        # lazily from a heap and ends once no route has room for any customer left; a
-        # step with few sorts them, as before.
-        if lazy:
-            _heapify(x.keys, pending, np_)
-            _least_demand(d, pending, np_, x.least)
+        nr = -1
+        if lazy and np.random.random() < _GREEDY:
+            nr = _with_room(d, s, x, pending, np_, _empty_routes(d, s, x))
+        if nr >= 0:
+            nt = _greedy_recreate(d, s, x, pending, np_, nr, log_keep, nt)
         else:
-            _shell_sort(x.keys, pending, np_)
-        n_empty = _empty_routes(d, s, x)
-        if lazy:
-            _most_room(d, s, x.room)
-        for q in range(np_):
+            _recreate_keys(d, pending, x.keys, np_, how, d.loc[seed_c] if seed_c >= 0 else 0)
+            # Where the fleet is full, most of the unserved fit no route: a step of a 300-order
+            # re-plan on 30 AGVs sorted 190 pending customers to insert about ten (72 us a step
+            # against 8 on a fleet that serves all). With many unserved the order is drawn
+            # lazily from a heap and ends once no route has room for any customer left; a
+            # step with few sorts them, as before.
             if lazy:
-                z = _heap_pop(x.keys, pending, np_ - q)  # to pending[np_ - q - 1]: the set stays for _undo
-                if _fits_nowhere(d, x.room, d.demand[d.loc[z]]):
-                    blink_gap(log_keep)  # as best_insertion would: the same random stream
-                    continue
+                _heapify(x.keys, pending, np_)
+                _least_demand(d, pending, np_, x.least)
             else:
-                z = pending[q]
-            if d.pck[z] >= 0:
-                continue  # a drop goes in with its pick
-            if d.dlv[z] >= 0:
-                a, b, _delta = best_order_insertion(d, s, z, log_keep, n_empty, x.empties)
-            else:
-                a, _delta = best_insertion(d, s, z, log_keep, n_empty, x.empties)
-                b = -1
-            if a < 0:
-                continue
-            r = s.route[a]
-            opened = s.rlen[r] == 0
-            nt = _keep(d, s, x, r, nt)
-            if b >= 0:
-                insert_order(d, s, z, a, b)
-            else:
-                insert(d, s, z, a)
-            if opened:  # the empty routes' list changes only when one of them is taken
-                n_empty = _empty_routes(d, s, x)
+                _shell_sort(x.keys, pending, np_)
+            n_empty = _empty_routes(d, s, x)
             if lazy:
                 _most_room(d, s, x.room)
-                if _fits_nowhere(d, x.room, x.least):
-                    break  # nothing left fits anywhere
+            for q in range(np_):
+                if lazy:
+                    z = _heap_pop(x.keys, pending, np_ - q)  # to pending[np_ - q - 1]: the set stays for _undo
+                    if _fits_nowhere(d, x.room, d.demand[d.loc[z]]):
+                        blink_gap(log_keep)  # as best_insertion would: the same random stream
+                        continue
+                else:
+                    z = pending[q]
+                if d.pck[z] >= 0:
+                    continue  # a drop goes in with its pick
+                if d.dlv[z] >= 0:
+                    a, b, _delta = best_order_insertion(d, s, z, log_keep, n_empty, x.empties)
+                else:
+                    a, _delta = best_insertion(d, s, z, log_keep, n_empty, x.empties)
+                    b = -1
+                if a < 0:
+                    continue
+                r = s.route[a]
+                opened = s.rlen[r] == 0
+                nt = _keep(d, s, x, r, nt)
+                if b >= 0:
+                    insert_order(d, s, z, a, b)
+                else:
+                    insert(d, s, z, a)
+                if opened:  # the empty routes' list changes only when one of them is taken
+                    n_empty = _empty_routes(d, s, x)
+                if lazy:
+                    _most_room(d, s, x.room)
+                    if _fits_nowhere(d, x.room, x.least):
+                        break  # nothing left fits anywhere
         new_unserved = s.obj[0]
         new_cost = plan_cost(s)
         accept = False

@@ -269,6 +269,10 @@ def _pairs(drop_of: np.ndarray | None, demand: np.ndarray, priority: np.ndarray,
     return dlv, pck
 
 
+# Routes with room a greedy recreate prices its customers on at most (route_search).
+GREEDY_ROUTES = 8
+
+
 class Scratch(NamedTuple):
     """Working space of the kernels, made once per solve."""
 
@@ -278,6 +282,10 @@ class Scratch(NamedTuple):
     perm: np.ndarray  # (K,) int32
     pending: np.ndarray  # (2n,) int32
     keys: np.ndarray  # (2n,) float64
+    # The greedy recreate's table: per pending customer and route with room (at most
+    # GREEDY_ROUTES), the cheapest insertion's delta and the node it follows.
+    g_delta: np.ndarray  # (2n, GREEDY_ROUTES) float64
+    g_place: np.ndarray  # (2n, GREEDY_ROUTES) int32
     mark: np.ndarray  # (V,) bool
     w: np.ndarray  # (n + M,) float64 roulette weights
     touched: np.ndarray  # (K,) bool: routes a ruin-and-recreate step has changed
@@ -293,7 +301,8 @@ def new_scratch(data: FleetData) -> Scratch:
     return Scratch(
         seen=np.zeros(k, np.bool_),
         ruined=np.zeros(k, np.bool_), empties=np.zeros(k, np.int32), perm=np.zeros(k, np.int32),
-        pending=np.zeros(2 * m, np.int32), keys=np.zeros(2 * m), mark=np.zeros(v, np.bool_),
+        pending=np.zeros(2 * m, np.int32), keys=np.zeros(2 * m), g_delta=np.zeros((2 * m, GREEDY_ROUTES)),
+        g_place=np.zeros((2 * m, GREEDY_ROUTES), np.int32), mark=np.zeros(v, np.bool_),
         w=np.zeros(2 * m + 16),
         touched=np.zeros(k, np.bool_), trail=np.zeros(k, np.int32), seq=np.zeros(v, np.int32),
         seq_at=np.zeros(k + 1, np.int32), room=np.zeros(3), least=np.zeros(3),

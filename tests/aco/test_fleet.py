@@ -126,6 +126,39 @@ def test_a_full_fleet_recreates_until_nothing_fits(seed):
         assert all(demand[z, 0] > room for z in unserved)
 
 
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_greedy_recreate_puts_back_the_cheapest_insertion_of_all_again_and_again(seed):
+    """_greedy_recreate against the greedy written out on route lists: every pending
+    customer priced at every position of every route with room (an empty one too), the
+    cheapest inserted, again and again until none fits (asymmetric costs: no ties)."""
+    from service.aco.route_search import _empty_routes, _greedy_recreate, _with_room
+
+    n, k = 40, 4
+    data, cost, demand = _cvrp(seed, n, asymmetric=True, k=k)
+    s, x = new_sol(data, by_position=True), new_scratch(data)
+    set_routes(data, s, [[1, 2], [3, 4, 5], [6], []])
+    pending = np.array([z for z in range(1, n + 1) if s.route[z] < 0], np.int32)
+    x.pending[: len(pending)] = pending
+    nr = _with_room(data, s, x, x.pending, len(pending), _empty_routes(data, s, x))
+    least = demand[pending, 0].min()
+    assert sorted(x.perm[:nr].tolist()) == [r for r in range(k) if s.load[r, 0] + least <= 10]
+    _greedy_recreate(data, s, x, x.pending, len(pending), nr, 0.0, 0)
+
+    routes, left = [[1, 2], [3, 4, 5], [6], []], set(pending.tolist())
+    while True:
+        moves = [(cost[a, z] + cost[z, b] - cost[a, b], z, r, i)
+                 for z in left for r, route in enumerate(routes)
+                 if demand[route, 0].sum() + demand[z, 0] <= 10
+                 for i, (a, b) in enumerate(zip([0, *route], [*route, 0]))]
+        if not moves:
+            break
+        _, z, r, i = min(moves)
+        routes[r].insert(i, z)
+        left.remove(z)
+    assert get_routes(data, s) == routes
+    assert sorted(x.pending[: len(pending)].tolist()) == sorted(pending.tolist())  # the set stays for the undo
+
+
 @pytest.mark.parametrize("split_rate", [0.0, 1.0], ids=["plain strings", "split strings"])
 def test_kept_sums_match_a_recount_and_the_report(congested, split_rate):
     """After construction, local search and a ruin-and-recreate chain, the route sums kept
