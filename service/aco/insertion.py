@@ -91,7 +91,7 @@ def blink_gap(log_keep):  # pragma: no cover
 
 
 @inline
-def _scan_route(d, s, r, x, best, best_delta, gap, log_keep, arrays, timed, paired, soft, changing):  # pragma: no cover
+def scan_route(d, s, r, x, best, best_delta, gap, log_keep, arrays, timed, paired, soft, changing):  # pragma: no cover
     """:func:`best_insertion`'s scan of route r's positions for customer x: the cheapest
     (node, delta) so far and the blink countdown, carried on."""
     lx = d.loc[x]
@@ -178,7 +178,7 @@ def best_insertion(d, s, x, log_keep, n_empty, empties):  # pragma: no cover
         if s.rlen[r] == 0 or not (paired or fits(d, s, r, w0, w1, w2)) or (pinned >= 0 and r != pinned):
             continue
         if not plain:
-            best, best_delta, gap = _scan_route(d, s, r, x, best, best_delta, gap, log_keep,
+            best, best_delta, gap = scan_route(d, s, r, x, best, best_delta, gap, log_keep,
                                                 arrays, timed, paired, soft, changing)
             continue
         limited = d.v_maxdist[r] < np.inf
@@ -202,17 +202,27 @@ def best_insertion(d, s, x, log_keep, n_empty, empties):  # pragma: no cover
         r = s.route[a]
         if not fits(d, s, r, w0, w1, w2) or (pinned >= 0 and r != pinned):
             continue
-        b = a + 1
-        delta = c(d, a, x) + c(d, x, b)
-        if soft:
-            delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
-        if changing:
-            delta += change_at(d, r, a, x, b)
-        if delta < best_delta and dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (
-                not timed or fits_between(d, s, a, x, b, d.v_pace[r])):
+        delta = into_empty(d, s, r, x, timed, soft, changing)
+        if delta < best_delta:
             best_delta = delta
             best = a
     return best, best_delta
+
+
+@inline
+def into_empty(d, s, r, x, timed, soft, changing):  # pragma: no cover
+    """The delta of customer x alone on route r, empty (inf where its distance limit or the
+    clock forbids it; its capacity is the caller's to check)."""
+    a = d.cost.shape[0] + 2 * r
+    b = a + 1
+    delta = c(d, a, x) + c(d, x, b)
+    if soft:
+        delta += late_at(d, s.ts[a], a, x, d.v_pace[r])
+    if changing:
+        delta += change_at(d, r, a, x, b)
+    if dist_ok(d, s, r, dd(d, a, x) + dd(d, x, b)) and (not timed or fits_between(d, s, a, x, b, d.v_pace[r])):
+        return delta
+    return np.inf
 
 
 @kernel

@@ -28,7 +28,6 @@ from service.aco.routes import (
     better,
     by_position,
     c,
-    change_at,
     copy_sol,
     dd,
     arrive,
@@ -46,7 +45,7 @@ from service.aco.routes import (
     within_cap,
 )
 from service.aco.insertion import (
-    _scan_route, best_insertion, best_order_insertion, blink_gap, fits_between, insert, insert_order, late_at, remove,
+    best_insertion, best_order_insertion, blink_gap, insert, insert_order, into_empty, remove, scan_route,
 )
 
 # Unserved customers beyond the removed ones from which a recreate draws its order from a
@@ -762,19 +761,12 @@ def _price_on(d, s, x, q, z, j, r, gap, log_keep, arrays, timed, soft, changing)
     if (d.pin[lz] >= 0 and d.pin[lz] != r) or not fits(d, s, r, d.demand[lz, 0], d.demand[lz, 1], d.demand[lz, 2]):
         return gap
     if s.rlen[r] == 0:
-        a = d.cost.shape[0] + 2 * r
-        b = a + 1
-        delta = c(d, a, z) + c(d, z, b)
-        if soft:
-            delta += late_at(d, s.ts[a], a, z, d.v_pace[r])
-        if changing:
-            delta += change_at(d, r, a, z, b)
-        if delta < NO_WAY and dist_ok(d, s, r, dd(d, a, z) + dd(d, z, b)) and (
-                not timed or fits_between(d, s, a, z, b, d.v_pace[r])):
+        delta = into_empty(d, s, r, z, timed, soft, changing)
+        if delta < NO_WAY:
             x.g_delta[q, j] = delta
-            x.g_place[q, j] = a
+            x.g_place[q, j] = d.cost.shape[0] + 2 * r
         return gap
-    a, delta, gap = _scan_route(d, s, r, z, -1, NO_WAY, gap, log_keep, arrays, timed, False, soft, changing)
+    a, delta, gap = scan_route(d, s, r, z, -1, NO_WAY, gap, log_keep, arrays, timed, False, soft, changing)
     if a >= 0:
         x.g_delta[q, j] = delta
         x.g_place[q, j] = a
@@ -790,8 +782,9 @@ def _greedy_recreate(d, s, x, pending, np_, nr, log_keep, nt):  # pragma: no cov
     A table keeps every customer's cheapest place on each of those routes (blinked as
     SISR's recreate is), and after an insertion into route r only r's column is priced
     again: where a full fleet has room on a few routes only, one step prices about
-    (customers x routes with room x their positions) once and r again per insertion. The
-    set pending[:np_] stays, as :func:`_undo` needs it (the inserted ones at its end)."""
+    (customers x routes with room x their positions) once and r again per insertion. An
+    empty route taken is not replaced by another of its class within the step. The set
+    pending[:np_] stays, as :func:`_undo` needs it (the inserted ones at its end)."""
     timed = d.timed[0]
     soft = d.soft[0]
     changing = d.chg_w[0] > 0
