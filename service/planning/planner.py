@@ -92,7 +92,10 @@ class _Phase:
         return self.outer or self.schedule() >= self.until
 
     def progress(self) -> float:
-        return self.stop.progress()
+        # 1 once the phase's share is reached, so its annealing chain ends there and not at
+        # the end of the iteration: a first chain of 3,000 steps had carried a 200 ms
+        # re-plan's static phase to the time limit, leaving its only re-routing 4 ms.
+        return 1.0 if self.schedule() >= self.until else self.stop.progress()
 
     def remaining(self) -> float:
         return self.stop.remaining()

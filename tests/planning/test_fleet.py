@@ -382,3 +382,19 @@ def test_the_report_reserve_counts_the_legs_and_edge_records_of_moving_routes():
               PlannedRoute(agv="b", places=[0, 0])]
     assert report_seconds(routes) == pytest.approx(2 * (25e-6 * 3 + 3.6e-6 * 14))
     assert report_seconds([routes[1]]) == 0.0
+
+
+def test_a_phase_ends_its_annealing_at_its_share():
+    """A congesting search's phase reads as done once its share of the schedule is reached,
+    so the annealing chain (which runs while progress < 1) ends there, not at the end of
+    its iteration: the phase's plan is then re-routed with the time that was kept for it."""
+    from service.aco.stop import MaxRuntime, MultipleCriteria, progress
+    from service.planning.planner import _Phase
+
+    at = [0.1]
+    phase = _Phase(MultipleCriteria([MaxRuntime(60.0)]), lambda: at[0], until=0.2)
+    assert progress(phase) < 0.01  # the request's own clock: a minute, barely started
+    assert not phase(1.0)
+    at[0] = 0.2
+    assert progress(phase) == 1.0
+    assert phase(1.0) and not phase.outer and not phase.cut_short()
