@@ -92,6 +92,7 @@ class FleetResult:
     iterations: int
     runtime: float
     history: list[float] = field(default_factory=list)
+    annealing: float = 0.0  # of runtime, the seconds the annealing chains ran
 
 
 def _customer_lists(score: np.ndarray, custs: np.ndarray, k: int) -> np.ndarray:
@@ -259,6 +260,7 @@ def solve_fleet(
     return FleetResult(
         routes=routes, unserved=unserved, cost=float(plan_cost(best)),
         iterations=iteration, runtime=time.perf_counter() - start, history=history,
+        annealing=pace.seconds,
     )
 
 
@@ -284,6 +286,7 @@ class _Pace:
 
     def __init__(self) -> None:
         self.step_time = 0.0
+        self.seconds = 0.0  # all chunks'
 
     def steps_in(self, seconds: float) -> int:
         return int(seconds / self.step_time) if self.step_time > 0 else 0
@@ -310,7 +313,9 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
             params.max_string, params.blink, seed, params.split_rate, params.split_depth,
         )
         seed = -1  # later chunks continue the stream
-        pace.step_time = (time.perf_counter() - t) / steps
+        t = time.perf_counter() - t
+        pace.step_time = t / steps
+        pace.seconds += t
         chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(pace.step_time, 1e-7))))
         done += steps
         count_work(stop, steps)

@@ -66,6 +66,13 @@ _FLEET_REROUTE_SHARE = 0.98
 # on leg costs re-priced by the flows of the plans so far (fleet.CongestionPrices): static
 # costs until 0.2, then eight phases. Tuned on the fleet families' tuning seeds.
 _FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+# A phase costs more than its annealing: a new search's set-up, its ants, and its plan's
+# re-routing. A timed phase starts only where its share of the time is at least this many
+# times the most a phase has cost besides its annealing, else the next phase takes its share
+# too: at a 200 ms re-plan of 300 orders, eight phases had left the annealing 25 of the 200
+# ms (about 15 ms a phase besides 3-5 ms of annealing). On the backlog states of bench.replan's
+# tuning seeds (26, 200 ms), 0 / 1 / 2 / 4: 1.0021 / 0.9985 / 1.0002 / 1.0018 of the 5 s plans.
+_PHASE_OVERHEAD_SHARE = 1.0
 
 
 def _first_cooling(stop: MultipleCriteria, schedule: Callable[[], float]) -> Callable[[], float]:
@@ -347,11 +354,19 @@ class Planner:
         phase_clock = _first_cooling(stop, schedule)
         limit = next(c for c in stop.criteria if isinstance(c, MaxRuntime))
         longest = 0.0  # the longest re-routing of a phase's plan so far
+        overhead = 0.0  # the most a phase has cost besides its annealing
         kept = reserve  # the time kept for the report
         needed = 0.0
+        searching, at_search = time.perf_counter(), phase_clock()
         for phase, until in enumerate(bounds):
-            if until is not None and phase > 0 and phase_clock() >= until:
-                continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
+            if until is not None and phase > 0:
+                at = phase_clock()
+                if at >= until:
+                    continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
+                # The phase's time at the pace its clock has gone so far (a clock of work or of time).
+                seconds = (until - at) * (time.perf_counter() - searching) / max(at - at_search, 1e-9)
+                if not by_iterations and seconds < _PHASE_OVERHEAD_SHARE * overhead:
+                    continue
             if until is None and longest > 0:
                 # The last phase's plan is re-routed after it, so its search ends the longest
                 # re-routing so far before the re-routing deadline. A timed plan's re-routing
@@ -363,6 +378,7 @@ class Planner:
                 for c in stop.criteria:
                     if isinstance(c, Coolings):
                         c.rebase()
+            phase_began = time.perf_counter()
             result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
                                  seed=seed + phase, schedule=schedule,
                                  observer=observe if heard is not None else None, initial=plans,
@@ -386,6 +402,7 @@ class Planner:
                 if best is None or key < best[0]:
                     best = (key, routes, result.unserved)
                 prices.update(flow)
+                overhead = max(overhead, time.perf_counter() - phase_began - result.annealing)
             if until is None or phase_stop.outer:
                 break
         routes, unserved = (best[1], best[2]) if best is not None else (bare(plans), result.unserved)

@@ -67,6 +67,7 @@ def test_optimal_on_tiny_cvrp(seed, asymmetric):
     res = solve_fleet(data, expert_heuristic(cost + np.eye(len(cost))), FleetParams(chain=200), MaxIterations(20), seed=1)
     assert res.cost == pytest.approx(_brute_force(cost, demand), rel=1e-9)
     assert not res.unserved
+    assert 0 < res.annealing < res.runtime  # what a planner's phases weigh their overhead by
     for stops in res.routes:
         assert demand[stops, 0].sum() <= 10
 
