@@ -306,6 +306,9 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
     while done < chain and progress(stop) < 1.0:
         frac = schedule()
         steps = min(chunk, chain - done)
+        left = remaining(stop)
+        if pace.step_time > 0 and left < np.inf:  # a chunk ends by the time limit, not up to a chunk past it
+            steps = max(1, min(steps, int(left / pace.step_time) + 1))
         t = time.perf_counter()
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(

@@ -364,9 +364,14 @@ class Planner:
                 if at >= until:
                     continue  # its share of the first cooling has passed (a long iteration, or the cooling is done)
                 # The phase's time at the pace its clock has gone so far (a clock of work or of time).
-                seconds = (until - at) * (time.perf_counter() - searching) / max(at - at_search, 1e-9)
-                if not by_iterations and seconds < _PHASE_OVERHEAD_SHARE * overhead:
-                    continue
+                pace = (time.perf_counter() - searching) / max(at - at_search, 1e-9)
+                if not by_iterations:
+                    if (until - at) * pace < _PHASE_OVERHEAD_SHARE * overhead:
+                        continue
+                    if (1.0 - until) * pace - longest < _PHASE_OVERHEAD_SHARE * overhead:
+                        # Too little would be left after it for another phase, whose set-up
+                        # would then run past the re-routing deadline: this one is the last.
+                        until = None
             if until is None and longest > 0:
                 # The last phase's plan is re-routed after it, so its search ends the longest
                 # re-routing so far before the re-routing deadline. A timed plan's re-routing
