@@ -9,11 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from service.aco.stop import MaxRuntime, MultipleCriteria, progress
 from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.planner import Planner, report_seconds, reported_stops
+from service.planning.planner import Planner, _Phase, report_seconds, reported_stops
 from tests.conftest import tiny_request
 from tests.recompute import check_plan
 
@@ -388,9 +389,6 @@ def test_a_phase_ends_its_annealing_at_its_share():
     """A congesting search's phase reads as done once its share of the schedule is reached,
     so the annealing chain (which runs while progress < 1) ends there, not at the end of
     its iteration: the phase's plan is then re-routed with the time that was kept for it."""
-    from service.aco.stop import MaxRuntime, MultipleCriteria, progress
-    from service.planning.planner import _Phase
-
     at = [0.1]
     phase = _Phase(MultipleCriteria([MaxRuntime(60.0)]), lambda: at[0], until=0.2)
     assert progress(phase) < 0.01  # the request's own clock: a minute, barely started
