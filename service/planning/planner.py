@@ -69,7 +69,7 @@ _FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 # A phase costs more than its annealing: a new search's set-up, its ants, and its plan's
 # re-routing. A timed phase starts only where its share of the time is at least this many
 # times the most a phase has cost besides its annealing, else the next phase takes its share
-# too: at a 200 ms re-plan of 300 orders, eight phases had left the annealing 25 of the 200
+# too: at a 200 ms re-plan of 300 orders, nine phases had left the annealing 25 of the 200
 # ms (about 15 ms a phase besides 3-5 ms of annealing). On the backlog states of bench.replan's
 # tuning seeds (26, 200 ms), 0 / 1 / 2 / 4: 1.0021 / 0.9985 / 1.0002 / 1.0018 of the 5 s plans.
 _PHASE_OVERHEAD_SHARE = 1.0
