@@ -308,7 +308,7 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
         steps = min(chunk, chain - done)
         left = remaining(stop)
         if pace.step_time > 0 and left < np.inf:  # a chunk ends by the time limit, not up to a chunk past it
-            steps = max(1, min(steps, int(left / pace.step_time) + 1))
+            steps = max(1, min(steps, pace.steps_in(left) + 1))
         t = time.perf_counter()
         temp = temperature(frac)  # constant within a chunk: chunks are short
         ruin_recreate(
@@ -316,9 +316,9 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
             params.max_string, params.blink, seed, params.split_rate, params.split_depth,
         )
         seed = -1  # later chunks continue the stream
-        t = time.perf_counter() - t
-        pace.step_time = t / steps
-        pace.seconds += t
+        took = time.perf_counter() - t
+        pace.step_time = took / steps
+        pace.seconds += took
         chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(pace.step_time, 1e-7))))
         done += steps
         count_work(stop, steps)
