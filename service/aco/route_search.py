@@ -522,12 +522,104 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
     return moves
 
 
+@inline
+def _exchange(s, x, y):  # pragma: no cover
+    """Nodes x and y, on different routes, trade places (links and routes only)."""
+    px, nx, py, ny = s.pred[x], s.succ[x], s.pred[y], s.succ[y]
+    s.succ[px] = y
+    s.pred[y] = px
+    s.succ[y] = nx
+    s.pred[nx] = y
+    s.succ[py] = x
+    s.pred[x] = py
+    s.succ[x] = ny
+    s.pred[ny] = x
+    rx = s.route[x]
+    s.route[x] = s.route[y]
+    s.route[y] = rx
+
+
+@inline
+def _order_legs(d, s, p, q, p2, q2):  # pragma: no cover
+    """Change of the leg costs where pick p and its drop q give their places to p2 and q2."""
+    a = s.pred[p]
+    b = s.succ[q]
+    if s.succ[p] == q:
+        return c(d, a, p2) + c(d, p2, q2) + c(d, q2, b) - c(d, a, p) - c(d, p, q) - c(d, q, b)
+    n = s.succ[p]
+    e = s.pred[q]
+    return (c(d, a, p2) + c(d, p2, n) - c(d, a, p) - c(d, p, n)
+            + c(d, e, q2) + c(d, q2, b) - c(d, e, q) - c(d, q, b))
+
+
+@inline
+def _feasible(d, s, r):  # pragma: no cover
+    """Route r keeps its vehicle's capacity at every moment, its distance limit, its windows."""
+    a = d.cost.shape[0] + 2 * r
+    return (within_cap(d, r, s.cm[a, 0], s.cm[a, 1], s.cm[a, 2]) and s.rdist[r] <= d.v_maxdist[r] + EPS
+            and on_time(d, s, r))
+
+
+@kernel
+def _swap_orders(d, s, u, v):  # pragma: no cover
+    """Transport orders u and v (picks, on different routes) trade places, each pick at the
+    other's pick and each drop at the other's drop, where that keeps both routes feasible and
+    lowers their cost. PDP's pair exchange: a relocation moves one order at a time, and where
+    routes are full (two pallets on board) no order can leave for another route alone."""
+    qu = d.dlv[u]
+    qv = d.dlv[v]
+    r1 = s.route[u]
+    r2 = s.route[v]
+    for y in (u, qu, v, qv):
+        w = d.pin[d.loc[y]]
+        if w >= 0 and w != (r2 if (y == u or y == qu) else r1):
+            return False
+    exact = not d.soft[0] and d.chg_w[0] <= 0  # a route's cost is then the sum of its legs
+    if exact and _order_legs(d, s, u, qu, v, qv) + _order_legs(d, s, v, qv, u, qu) >= -EPS:
+        return False
+    was = s.rcost[r1] + s.rcost[r2]
+    _exchange(s, u, v)
+    _exchange(s, qu, qv)
+    refresh(d, s, r1)
+    refresh(d, s, r2)
+    now = s.rcost[r1] + s.rcost[r2]
+    if now < was - EPS * max(1.0, abs(was)) and _feasible(d, s, r1) and _feasible(d, s, r2):
+        return True
+    _exchange(s, u, v)
+    _exchange(s, qu, qv)
+    refresh(d, s, r1)
+    refresh(d, s, r2)
+    return False
+
+
+@kernel
+def order_swaps(d, s, nbr, order):  # pragma: no cover
+    """One pass of :func:`_swap_orders`: each order against the orders of its pick's
+    neighbours (a neighbour drop stands for its order). Returns the swaps applied."""
+    moves = 0
+    for u in order:
+        if s.route[u] < 0 or d.dlv[u] < 0:
+            continue  # unserved, a drop, or an order already on board (no pick to move)
+        for k in range(nbr.shape[1]):
+            v = nbr[u, k]
+            if v < 0:
+                break
+            if d.pck[v] >= 0:
+                v = d.pck[v]
+            if d.dlv[v] < 0 or s.route[v] < 0 or s.route[v] == s.route[u]:
+                continue
+            if _swap_orders(d, s, u, v):
+                moves += 1
+    return moves
+
+
 @kernel
 def order_descent(d, s, x, nbr, order, max_rounds):  # pragma: no cover
     """The local search of plans with transport orders (``local_search``'s signature; its
     moves would part a pick from its drop): each customer, a transport order as one,
-    leaves its place for the cheapest feasible one anywhere, first improvement, until
-    none improves. Returns the moves applied."""
+    leaves its place for the cheapest feasible one anywhere, then trades places with a
+    neighbouring order on another route (:func:`order_swaps`), first improvement, until
+    neither improves. Returns the moves applied."""
     moves = 0
     for _ in range(max_rounds):
         before = moves
@@ -561,6 +653,7 @@ def order_descent(d, s, x, nbr, order, max_rounds):  # pragma: no cover
                 insert_order(d, s, u, a, b)
             else:
                 insert(d, s, u, a)
+        moves += order_swaps(d, s, nbr, order)
         if moves == before:
             break
     return moves

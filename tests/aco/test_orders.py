@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, solve_fleet
-from service.aco.routes import make_data, new_sol, plan_cost, set_routes
+from service.aco.route_search import order_swaps
+from service.aco.routes import get_routes, make_data, new_sol, plan_cost, set_routes
 from tests.aco.chains import chain_on_links_and_arrays
 
 
@@ -139,6 +140,38 @@ def test_an_order_heavier_than_what_is_left_waits_for_a_drop():
                      drop_of=np.array([-1, 2, -1, 4, -1], np.int32))
     result = solve_fleet(data, None, FleetParams(chain=200), MaxIterations(3), seed=0, timed_chain=False)
     assert result.routes == [[1, 2, 3, 4]]
+
+
+def _two_ends(weights: tuple[float, float], caps: tuple[float, float]):
+    """Vehicle 0 at 0, vehicle 1 at 100 on a line; order A (picks 2 -> 3) at 95-98, order B
+    (4 -> 5) at 5-2, each served by the far vehicle: 392 in all, 20 swapped."""
+    x = np.array([0.0, 100.0, 95.0, 98.0, 5.0, 2.0])
+    dist = np.abs(x[:, None] - x[None])
+    (wa, wb) = weights
+    demand = np.array([[0, 0, 0], [0, 0, 0], [wa, 0, 1], [-wa, 0, -1], [wb, 0, 1], [-wb, 0, -1]], float)
+    data = make_data(dist, dist, demand, np.array([0, 0, 1, 1, 1, 1.0]), np.array([0, 1], np.int32),
+                     np.array([0, 1], np.int32), np.array([[caps[0], np.inf, np.inf], [caps[1], np.inf, np.inf]]),
+                     np.full(2, np.inf), drop_of=np.array([-1, -1, 3, -1, 5, -1], np.int32))
+    s = new_sol(data)
+    set_routes(data, s, [[2, 3], [4, 5]])
+    custs = np.arange(2, 6, dtype=np.int32)
+    return data, s, np.tile(custs, (6, 1)), custs
+
+
+def test_two_orders_trade_routes_each_pick_and_drop_in_the_others_place():
+    data, s, nbr, order = _two_ends((1.0, 1.0), (1.0, 1.0))
+    assert plan_cost(s) == pytest.approx(392.0)
+    assert order_swaps(data, s, nbr, order) == 1
+    assert get_routes(data, s) == [[4, 5], [2, 3]]
+    assert plan_cost(s) == pytest.approx(20.0)
+
+
+def test_a_trade_that_would_overload_a_vehicle_is_refused():
+    """Order A weighs 2 and vehicle 1 carries 1 at most: A stays on vehicle 0."""
+    data, s, nbr, order = _two_ends((2.0, 1.0), (2.0, 1.0))
+    assert order_swaps(data, s, nbr, order) == 0
+    assert get_routes(data, s) == [[2, 3], [4, 5]]
+    assert plan_cost(s) == pytest.approx(392.0)
 
 
 @pytest.mark.parametrize("drop_of, demand_sign, message", [
