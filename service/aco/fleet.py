@@ -47,6 +47,10 @@ class FleetParams:
     q: float = 1.0  # deposit constant, Eq. 5
     candidates: int = 12  # construction candidate lists
     neighbours: int = 20  # granular local-search neighbourhood
+    # Transport orders near an order's pick that it may trade places with (order_swaps): on
+    # the transport family's tuning seeds 1-6 at 5 s, 80 cost 1.5% less than 20 (11 of 12
+    # plans cheaper), 40 between; each trade is screened in O(1).
+    order_neighbours: int = 80
     local_search: bool = True
     ls_ants: int = 1  # best ants of each iteration that get local search
     chain: int = 3000  # ruin-and-recreate steps per iteration at least (run in timed chunks)
@@ -69,8 +73,9 @@ class FleetParams:
             raise ValueError(f"n_ants must be >= 1, got {self.n_ants}")
         if not 0.0 < self.rho < 1.0:
             raise ValueError(f"rho must be in (0, 1), got {self.rho}")
-        if self.candidates < 1 or self.neighbours < 1:
-            raise ValueError(f"candidates and neighbours must be >= 1, got {self.candidates}, {self.neighbours}")
+        if self.candidates < 1 or self.neighbours < 1 or self.order_neighbours < 1:
+            raise ValueError(f"candidates, neighbours and order_neighbours must be >= 1, got {self.candidates}, "
+                             f"{self.neighbours}, {self.order_neighbours}")
         if not 0.0 < self.ant_share <= 1.0:
             raise ValueError(f"ant_share must be in (0, 1], got {self.ant_share}")
         if not 0.0 <= self.blink < 1.0:
@@ -164,10 +169,11 @@ def solve_fleet(
     eta_b = _normalise_eta(eta, params.beta, data.cost)
     cand = _customer_lists(-eta_b, custs, params.candidates)
     sym = data.cost + data.cost.T
-    nbr = _customer_lists(sym, custs, params.neighbours)
+    paired = bool(data.paired[0])
+    # order_descent's relocations take any place; only its trades read the neighbours.
+    nbr = _customer_lists(sym, custs, params.order_neighbours if paired else params.neighbours)
     adj = sorted_columns(sym, custs, True)  # each customer first in its own list
 
-    paired = bool(data.paired[0])
     descend = order_descent if paired else local_search  # the moves of local_search would part orders
     if data.soft[0] or data.chg_w[0] > 0:
         descend = _kept_if_better(descend, new_sol(data))
