@@ -109,6 +109,10 @@ def main(argv: list[str] | None = None) -> None:
     # only what its search reaches before its deadline (with an empty cache, the first 5 s
     # plan answered after 8.3 s behind a 300 ms warm-up plan).
     warmup.compile_kernels(planner)
+    # ... and freeze the heap as it does: unfrozen, a full collection over the ~300,000
+    # objects alive after compiling took 200 ms inside whichever plan triggered it (two
+    # 5 s plans answered after 5.03 s, a 1 s one after 1.18 s).
+    warmup.freeze_heap()
     rows = []
     for name in args.sets:
         for seed in args.seeds:
