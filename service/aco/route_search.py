@@ -153,6 +153,23 @@ def _swap_on_time(d, s, u, v):  # pragma: no cover
 
 
 @inline
+def _exchange(s, x, y):  # pragma: no cover
+    """Nodes x and y, not adjacent, trade places (links and routes only)."""
+    px, nx, py, ny = s.pred[x], s.succ[x], s.pred[y], s.succ[y]
+    s.succ[px] = y
+    s.pred[y] = px
+    s.succ[y] = nx
+    s.pred[nx] = y
+    s.succ[py] = x
+    s.pred[x] = py
+    s.succ[x] = ny
+    s.pred[ny] = x
+    rx = s.route[x]
+    s.route[x] = s.route[y]
+    s.route[y] = rx
+
+
+@inline
 def swap(d, s, u, v):  # pragma: no cover
     """Exchange the places of customers u and v (not adjacent)."""
     if u == v or s.succ[u] == v or s.succ[v] == u:
@@ -183,16 +200,7 @@ def swap(d, s, u, v):  # pragma: no cover
         return False
     if d.timed[0] and not _swap_on_time(d, s, u, v):
         return False
-    s.succ[pu] = v
-    s.pred[v] = pu
-    s.succ[v] = x
-    s.pred[x] = v
-    s.succ[pv] = u
-    s.pred[u] = pv
-    s.succ[u] = y
-    s.pred[y] = u
-    s.route[u] = rv
-    s.route[v] = ru
+    _exchange(s, u, v)
     _commit(d, s, ru, rv)
     return True
 
@@ -523,23 +531,6 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
 
 
 @inline
-def _exchange(s, x, y):  # pragma: no cover
-    """Nodes x and y, on different routes, trade places (links and routes only)."""
-    px, nx, py, ny = s.pred[x], s.succ[x], s.pred[y], s.succ[y]
-    s.succ[px] = y
-    s.pred[y] = px
-    s.succ[y] = nx
-    s.pred[nx] = y
-    s.succ[py] = x
-    s.pred[x] = py
-    s.succ[x] = ny
-    s.pred[ny] = x
-    rx = s.route[x]
-    s.route[x] = s.route[y]
-    s.route[y] = rx
-
-
-@inline
 def _order_legs(d, s, p, q, p2, q2):  # pragma: no cover
     """Change of the leg costs where pick p and its drop q give their places to p2 and q2."""
     a = s.pred[p]
@@ -550,14 +541,6 @@ def _order_legs(d, s, p, q, p2, q2):  # pragma: no cover
     e = s.pred[q]
     return (c(d, a, p2) + c(d, p2, n) - c(d, a, p) - c(d, p, n)
             + c(d, e, q2) + c(d, q2, b) - c(d, e, q) - c(d, q, b))
-
-
-@inline
-def _feasible(d, s, r):  # pragma: no cover
-    """Route r keeps its vehicle's capacity at every moment, its distance limit, its windows."""
-    a = d.cost.shape[0] + 2 * r
-    return (within_cap(d, r, s.cm[a, 0], s.cm[a, 1], s.cm[a, 2]) and s.rdist[r] <= d.v_maxdist[r] + EPS
-            and on_time(d, s, r))
 
 
 @kernel
@@ -583,7 +566,7 @@ def _swap_orders(d, s, u, v):  # pragma: no cover
     refresh(d, s, r1)
     refresh(d, s, r2)
     now = s.rcost[r1] + s.rcost[r2]
-    if now < was - EPS * max(1.0, abs(was)) and _feasible(d, s, r1) and _feasible(d, s, r2):
+    if now < was - EPS * max(1.0, abs(was)) and _route_ok(d, s, r1) and _route_ok(d, s, r2):
         return True
     _exchange(s, u, v)
     _exchange(s, qu, qv)
@@ -678,6 +661,7 @@ def drop_late_orders(d, s):  # pragma: no cover
 
 @kernel
 def _route_ok(d, s, r):  # pragma: no cover
+    """Route r keeps its vehicle's capacity at every moment, its distance limit, its windows."""
     start = d.cost.shape[0] + 2 * r
     return (within_cap(d, r, s.cm[start, 0], s.cm[start, 1], s.cm[start, 2])
             and s.rdist[r] <= d.v_maxdist[r] + EPS and on_time(d, s, r))
