@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from service.aco.routes import FleetData, make_data
+from service.aco.trips import LegPaths
 from service.domain import cost as cm
 from service.domain.contraction import best_response_legs, leg_super_arcs, route_on_time, tree_sums
 from service.domain.graph import dijkstra_places
@@ -273,6 +274,24 @@ class CongestionPrices:
                                v_pace=base.v_pace, v_class=base.v_class, late_w=base.late_w,
                                soft_due=base.soft_due, soft=base.soft, base_v=base.base_v, base_i=base.base_i,
                                chg_w=base.chg_w)
+
+
+def leg_paths(problem: Problem, request: PlanRequest, moving: Underway | None = None) -> LegPaths | None:
+    """The legs' static paths and the chains' interaction weights, for pricing the congestion
+    between routes exactly (:mod:`service.aco.trips`); None where routes cannot congest
+    each other. An AGV under way drives its committed stops before its search's start."""
+    w = interaction_weights(problem, request)
+    c, paths = problem.contracted, problem.paths
+    if w is None or c is None or paths is None:
+        return None
+    agvs = request.agvs or []
+    fixed = np.zeros((len(agvs), c.n_chains))
+    for k in range(len(agvs)):
+        if moving is not None and moving.committed[k]:
+            prefix = [int(problem.agv_start[k]), *moving.committed[k]]
+            fixed[k] = chain_flow(problem, [[leg_super_arcs(c, paths, i, j) for i, j in zip(prefix[:-1], prefix[1:])]])
+    return LegPaths(pred=paths.pred, tail=c.tail, chain=c.chain, nodes=paths.nodes,
+                    w=c.per_chain(problem.graph, w), fixed=fixed)
 
 
 def chain_flow(problem: Problem, legs: list[list[np.ndarray]]) -> np.ndarray:

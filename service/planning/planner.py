@@ -31,6 +31,7 @@ from service.aco import (
 )
 from service.aco.fleet import FleetParams, solve_fleet
 from service.aco.routes import plan_penalties
+from service.aco.trips import concentrate
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -346,6 +347,9 @@ class Planner:
         # transport family's tuning seeds (bench.transport).
         prices = fleet.CongestionPrices(problem, request, static_paths=request.timed) if congests else None
         clock = fleet.LegClock(problem, request) if congests and request.timed else None
+        # Transport orders: whole trips move between routes priced by the exact congestion,
+        # which a route's own traversals do not add to (the search's prices cannot see it).
+        trips = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
@@ -389,9 +393,10 @@ class Planner:
                                  observer=observe if heard is not None else None, initial=plans,
                                  timed_chain=not by_iterations)
             done += result.iterations
-            plans = keep_agvs(data, result.routes, initial)
+            began = time.perf_counter()
+            plans = keep_agvs(data, result.routes if trips is None else concentrate(data, result.routes, trips)[0],
+                              initial)
             if prices is not None:
-                began = time.perf_counter()
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 longest = max(longest, time.perf_counter() - began)
                 # The report's time, from the legs of the largest plan so far, replaces the
