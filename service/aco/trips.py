@@ -27,6 +27,10 @@ from service.aco.route_search import _route_ok
 # The load on board that counts as nothing: sums of picks and drops of real weights
 # leave rounding residue.
 _EMPTY = 1e-6
+# Improving moves of a trip tried, cheapest first, until one keeps both routes feasible:
+# on the transport families' tuning seeds (1, 2, 5, 6 of each, 5 s) 4 cost 0.5% less than
+# the cheapest alone (5 of 8 plans cheaper), the cheapest often being late.
+TRIES = 4
 
 
 class LegPaths(NamedTuple):
@@ -47,6 +51,13 @@ class _Work(NamedTuple):
     d2: np.ndarray  # (C,) ... of the second's
     seen: np.ndarray  # (C,) bool
     touched: np.ndarray  # (C,) int64 the chains a move changes
+    # The cheapest improving moves of a trip: change, kind (0: relocate after c_x; 1: trade
+    # with the trip c_x..c_y), the other route.
+    c_delta: np.ndarray  # (T,) float64
+    c_kind: np.ndarray  # (T,) int64
+    c_x: np.ndarray  # (T,) int64
+    c_y: np.ndarray  # (T,) int64
+    c_r: np.ndarray  # (T,) int64
 
 
 @inline
@@ -89,6 +100,31 @@ def _route_flow(d, s, g, r, out):  # pragma: no cover
             out[g.chain[a]] += 1.0
             v = g.tail[a]
         x = y
+
+
+@kernel
+def _offer(w, n, delta, kind, x, y, r):  # pragma: no cover
+    """Keep a move among the cheapest improving ones (w.c_*, the first n of them, cheapest
+    first); returns how many are kept."""
+    if delta >= -EPS:
+        return n
+    cap = w.c_delta.shape[0]
+    q = n if n < cap else cap - 1
+    if n == cap and delta >= w.c_delta[q]:
+        return n
+    while q > 0 and w.c_delta[q - 1] > delta:
+        w.c_delta[q] = w.c_delta[q - 1]
+        w.c_kind[q] = w.c_kind[q - 1]
+        w.c_x[q] = w.c_x[q - 1]
+        w.c_y[q] = w.c_y[q - 1]
+        w.c_r[q] = w.c_r[q - 1]
+        q -= 1
+    w.c_delta[q] = delta
+    w.c_kind[q] = kind
+    w.c_x[q] = x
+    w.c_y[q] = y
+    w.c_r[q] = r
+    return n + 1 if n < cap else n
 
 
 @kernel
@@ -282,11 +318,7 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                 l1 = _trip_end(d, s, f1, end1)
                 if l1 < 0:
                     break
-                best = -EPS
-                kind = -1
-                bx = -1
-                by = -1
-                br = -1
+                n = 0
                 for r2 in range(k):
                     if r2 == r1:
                         continue
@@ -294,9 +326,7 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                     y = m + 2 * r2
                     while True:
                         if _empty_after(s, y):
-                            delta = _relocate_change(d, s, g, w, f1, l1, y, r1, r2)
-                            if delta < best:
-                                best, kind, bx, by, br = delta, 0, y, -1, r2
+                            n = _offer(w, n, _relocate_change(d, s, g, w, f1, l1, y, r1, r2), 0, y, -1, r2)
                         if y == end2 or s.succ[y] == end2:
                             break
                         f2 = s.succ[y]
@@ -306,23 +336,20 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                         l2 = _trip_end(d, s, f2, end2)
                         if l2 < 0:
                             break
-                        delta = _exchange_change(d, s, g, w, f1, l1, f2, l2, r1, r2)
-                        if delta < best:
-                            best, kind, bx, by, br = delta, 1, f2, l2, r2
+                        n = _offer(w, n, _exchange_change(d, s, g, w, f1, l1, f2, l2, r1, r2), 1, f2, l2, r2)
                         y = l2
-                if kind < 0:
-                    x = l1
-                    continue
-                p1, q1, p2, q2 = _apply(d, s, kind, f1, l1, bx, by, r1, br)
-                if _route_ok(d, s, r1) and _route_ok(d, s, br):
-                    moves += 1
-                    _route_flow(d, s, g, r1, w.flow[r1])
-                    _route_flow(d, s, g, br, w.flow[br])
-                    _sum_flows(w)
-                    x = m + 2 * r1  # r1's trips have changed: scan it again
-                else:
+                x = l1
+                for q in range(n):  # the cheapest first, until one keeps both routes feasible
+                    kind, bx, by, br = w.c_kind[q], w.c_x[q], w.c_y[q], w.c_r[q]
+                    p1, q1, p2, q2 = _apply(d, s, kind, f1, l1, bx, by, r1, br)
+                    if _route_ok(d, s, r1) and _route_ok(d, s, br):
+                        moves += 1
+                        _route_flow(d, s, g, r1, w.flow[r1])
+                        _route_flow(d, s, g, br, w.flow[br])
+                        _sum_flows(w)
+                        x = m + 2 * r1  # r1's trips have changed: scan it again
+                        break
                     _undo(d, s, kind, f1, l1, bx, by, r1, br, p1, q1, p2, q2)
-                    x = l1
         if moves == before:
             break
     return moves
@@ -336,6 +363,8 @@ def concentrate(data: FleetData, routes: list[list[int]], paths: LegPaths, max_r
     n_chains = paths.w.shape[0]
     k = data.v_cap.shape[0]
     work = _Work(flow=np.zeros((k, n_chains)), total=np.zeros(n_chains), d1=np.zeros(n_chains),
-                 d2=np.zeros(n_chains), seen=np.zeros(n_chains, np.bool_), touched=np.zeros(n_chains, np.int64))
+                 d2=np.zeros(n_chains), seen=np.zeros(n_chains, np.bool_), touched=np.zeros(n_chains, np.int64),
+                 c_delta=np.zeros(TRIES), c_kind=np.zeros(TRIES, np.int64), c_x=np.zeros(TRIES, np.int64),
+                 c_y=np.zeros(TRIES, np.int64), c_r=np.zeros(TRIES, np.int64))
     moves = trip_descent(data, s, paths, work, max_rounds)
     return get_routes(data, s), int(moves)
