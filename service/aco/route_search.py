@@ -566,7 +566,7 @@ def _swap_orders(d, s, u, v):  # pragma: no cover
     refresh(d, s, r1)
     refresh(d, s, r2)
     now = s.rcost[r1] + s.rcost[r2]
-    if now < was - EPS * max(1.0, abs(was)) and _route_ok(d, s, r1) and _route_ok(d, s, r2):
+    if now < was - EPS * max(1.0, abs(was)) and route_ok(d, s, r1) and route_ok(d, s, r2):
         return True
     _exchange(s, u, v)
     _exchange(s, qu, qv)
@@ -650,7 +650,7 @@ def drop_late_orders(d, s):  # pragma: no cover
     m = d.cost.shape[0]
     for r in range(d.v_cap.shape[0]):
         start = m + 2 * r
-        while s.rlen[r] > 0 and not _route_ok(d, s, r):
+        while s.rlen[r] > 0 and not route_ok(d, s, r):
             y = s.pred[start + 1]
             z = partner(d, y)
             remove(d, s, y)
@@ -660,7 +660,7 @@ def drop_late_orders(d, s):  # pragma: no cover
 
 
 @kernel
-def _route_ok(d, s, r):  # pragma: no cover
+def route_ok(d, s, r):  # pragma: no cover
     """Route r keeps its vehicle's capacity at every moment, its distance limit, its windows."""
     start = d.cost.shape[0] + 2 * r
     return (within_cap(d, r, s.cm[start, 0], s.cm[start, 1], s.cm[start, 2])

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from service.aco.routes import EPS, FleetData, c, get_routes, inline, kernel, new_sol, refresh, set_routes
-from service.aco.route_search import _route_ok
+from service.aco.route_search import route_ok
 
 # The load on board that counts as nothing: sums of picks and drops of real weights
 # leave rounding residue.
@@ -342,7 +342,7 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                 for q in range(n):  # the cheapest first, until one keeps both routes feasible
                     kind, bx, by, br = w.c_kind[q], w.c_x[q], w.c_y[q], w.c_r[q]
                     p1, q1, p2, q2 = _apply(d, s, kind, f1, l1, bx, by, r1, br)
-                    if _route_ok(d, s, r1) and _route_ok(d, s, br):
+                    if route_ok(d, s, r1) and route_ok(d, s, br):
                         moves += 1
                         _route_flow(d, s, g, r1, w.flow[r1])
                         _route_flow(d, s, g, br, w.flow[br])
