@@ -191,6 +191,14 @@ def _empty_after(s, x):  # pragma: no cover
 
 
 @kernel
+def _boundary(s, x, end):  # pragma: no cover
+    """The first node from x on after which its route carries nothing (``end`` where none)."""
+    while x != end and not _empty_after(s, x):
+        x = s.succ[x]
+    return x
+
+
+@kernel
 def _trip_end(d, s, f, end):  # pragma: no cover
     """The last node of the trip that starts at customer f (the first node after which
     nothing is on board), or -1 where the route never empties again or a node of it may
@@ -309,12 +317,9 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
         before = moves
         for r1 in range(k):
             end1 = m + 2 * r1 + 1
-            x = m + 2 * r1
-            while s.succ[x] != end1:
+            x = _boundary(s, m + 2 * r1, end1)
+            while x != end1 and s.succ[x] != end1:
                 f1 = s.succ[x]
-                if not _empty_after(s, x):
-                    x = f1
-                    continue
                 l1 = _trip_end(d, s, f1, end1)
                 if l1 < 0:
                     break
@@ -323,16 +328,12 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                     if r2 == r1:
                         continue
                     end2 = m + 2 * r2 + 1
-                    y = m + 2 * r2
-                    while True:
-                        if _empty_after(s, y):
-                            n = _offer(w, n, _relocate_change(d, s, g, w, f1, l1, y, r1, r2), 0, y, -1, r2)
-                        if y == end2 or s.succ[y] == end2:
+                    y = _boundary(s, m + 2 * r2, end2)
+                    while y != end2:
+                        n = _offer(w, n, _relocate_change(d, s, g, w, f1, l1, y, r1, r2), 0, y, -1, r2)
+                        if s.succ[y] == end2:
                             break
                         f2 = s.succ[y]
-                        if not _empty_after(s, y):
-                            y = f2
-                            continue
                         l2 = _trip_end(d, s, f2, end2)
                         if l2 < 0:
                             break
@@ -347,7 +348,7 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                         _route_flow(d, s, g, r1, w.flow[r1])
                         _route_flow(d, s, g, br, w.flow[br])
                         _sum_flows(w)
-                        x = m + 2 * r1  # r1's trips have changed: scan it again
+                        x = _boundary(s, m + 2 * r1, end1)  # r1's trips have changed: scan it again
                         break
                     _undo(d, s, kind, f1, l1, bx, by, r1, br, p1, q1, p2, q2)
         if moves == before:
