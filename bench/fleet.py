@@ -47,6 +47,7 @@ from service.instances import fleet_request
 from service.planning.fleet import REROUTE_ROUNDS, rerouted
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute, leg_arcs, report
+from service.runtime import warmup
 
 from bench.families import FAMILIES, REPORT_SEEDS, TUNING_SEEDS, family_request
 
@@ -175,6 +176,7 @@ def bench_cvrp(args: argparse.Namespace) -> None:
     planner = Planner(Settings(warmup=False))
     # Warm the kernels before any clock starts (one tiny plan compiles or loads them).
     run_nahaco(read_cvrp(names[0]), 0.2, 0, planner)
+    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
     rows = []
     for name in names:
         inst = read_cvrp(name)
@@ -281,6 +283,7 @@ def _service(planner: Planner, body: dict, problem, **cost_model) -> tuple[list[
 def bench_warehouse(args: argparse.Namespace) -> None:
     planner = Planner(Settings(warmup=False))
     planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300})))  # warm
+    warmup.freeze_heap()
     solver = {"time_limit_ms": int(args.seconds * 1000), "seed": args.seed}
     if args.no_stop:
         solver["stop_when_converged"] = False

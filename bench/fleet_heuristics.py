@@ -26,6 +26,7 @@ from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.planner import Planner
+from service.runtime import warmup
 from service.store import ModelStore
 
 HEURISTICS = ("expert", "neural")
@@ -45,6 +46,7 @@ def collect(args: argparse.Namespace) -> Costs:
     for h in HEURISTICS:  # compile the kernels and load the model before any clock starts
         planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300,
                                                                                   "heuristic": h})))
+    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
     costs: Costs = {}
     for name in args.sets:
         for seed in args.seeds:

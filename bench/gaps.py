@@ -15,6 +15,7 @@ import numpy as np
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
+from service.runtime import warmup
 
 # A solver on an instance: (cost, wall seconds, routes used).
 Run = Callable[[object], tuple[float, float, int]]
@@ -77,6 +78,7 @@ def main(argv: list[str] | None, doc: str | None, names: Callable[[], list[str]]
     # first round and leaves the kernels it did not reach to compile inside the first timed
     # plan (C101 took 24.5 s of its 5 s and missed its best-known by 8%).
     planner.plan(PlanRequest.model_validate({**request(read(todo[0]), 0.2, 0), "solver": {"iterations": 2, "seed": 0}}))
+    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
     runs = solvers(args, planner)
     rows = run_all(todo, read, {s: runs[s] for s in args.solvers})
     print_gaps(rows, args.solvers, title.format(n=len(rows), seconds=args.seconds))
