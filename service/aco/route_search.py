@@ -153,7 +153,7 @@ def _swap_on_time(d, s, u, v):  # pragma: no cover
 
 
 @inline
-def _exchange(s, x, y):  # pragma: no cover
+def exchange(s, x, y):  # pragma: no cover
     """Nodes x and y, not adjacent, trade places (links and routes only)."""
     px, nx, py, ny = s.pred[x], s.succ[x], s.pred[y], s.succ[y]
     s.succ[px] = y
@@ -200,7 +200,7 @@ def swap(d, s, u, v):  # pragma: no cover
         return False
     if d.timed[0] and not _swap_on_time(d, s, u, v):
         return False
-    _exchange(s, u, v)
+    exchange(s, u, v)
     _commit(d, s, ru, rv)
     return True
 
@@ -561,15 +561,15 @@ def _swap_orders(d, s, u, v):  # pragma: no cover
     if exact and _order_legs(d, s, u, qu, v, qv) + _order_legs(d, s, v, qv, u, qu) >= -EPS:
         return False
     was = s.rcost[r1] + s.rcost[r2]
-    _exchange(s, u, v)
-    _exchange(s, qu, qv)
+    exchange(s, u, v)
+    exchange(s, qu, qv)
     refresh(d, s, r1)
     refresh(d, s, r2)
     now = s.rcost[r1] + s.rcost[r2]
     if now < was - EPS * max(1.0, abs(was)) and route_ok(d, s, r1) and route_ok(d, s, r2):
         return True
-    _exchange(s, u, v)
-    _exchange(s, qu, qv)
+    exchange(s, u, v)
+    exchange(s, qu, qv)
     refresh(d, s, r1)
     refresh(d, s, r2)
     return False

@@ -7,8 +7,9 @@ more traversal of e by route r adds 2 w_e (F_e - f_re), the less the more r driv
 already. No move priced by one matrix can see that a plan is cheaper where each lift is
 driven by fewer routes, and on warehouse transport orders that is most of what is left
 (bench/RESULTS.md). Here a *trip* (what a route drives from a moment it carries nothing
-to the next) moves to another route, or two trips of two routes trade places, priced by
-the change of the static leg costs plus the exact change of the induced congestion.
+to the next) moves to another route, or two trips of two routes trade places, and two
+transport orders of two routes trade places, each priced by the change of the static leg
+costs plus the exact change of the induced congestion.
 
 Legs follow :class:`LegPaths`: each place's tree of arcs (the leg i -> j is the path to
 j's node in i's tree), each arc in a chain, a chain's traversals one count with weight
@@ -22,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from service.aco.routes import EPS, FleetData, c, get_routes, inline, kernel, new_sol, refresh, set_routes
-from service.aco.route_search import route_ok
+from service.aco.route_search import exchange, route_ok
 
 # The load on board that counts as nothing: sums of picks and drops of real weights
 # leave rounding residue.
@@ -31,6 +32,9 @@ _EMPTY = 1e-6
 # on the transport families' tuning seeds (1, 2, 5, 6 of each, 5 s) 4 cost 0.5% less than
 # the cheapest alone (5 of 8 plans cheaper), the cheapest often being late.
 TRIES = 4
+# Orders nearest an order's pick that it may trade places with (exactly priced): all of
+# them cost 0.1-0.6 s a phase at 200 orders, more than the trades earned.
+NEAR = 20
 
 
 class LegPaths(NamedTuple):
@@ -58,6 +62,7 @@ class _Work(NamedTuple):
     c_x: np.ndarray  # (T,) int64
     c_y: np.ndarray  # (T,) int64
     c_r: np.ndarray  # (T,) int64
+    near: np.ndarray  # (M, NEAR) int64 the picks nearest each pick (-1 after the last)
 
 
 @inline
@@ -299,12 +304,95 @@ def _undo(d, s, kind, f1, l1, x2, y2, r1, r2, p1, q1, p2, q2):  # pragma: no cov
     refresh(d, s, r2)
 
 
+@inline
+def _order_half(d, s, g, w, p, q, p2, q2, first, nt, static):  # pragma: no cover
+    """Mark the legs of one route where its order p -> q gives its places to p2 -> q2;
+    returns the chains touched so far and ``static`` plus the change of its leg costs."""
+    a = s.pred[p]
+    b = s.succ[q]
+    if s.succ[p] == q:
+        static += c(d, a, p2) + c(d, p2, q2) + c(d, q2, b) - c(d, a, p) - c(d, p, q) - c(d, q, b)
+        nt = _leg(d, g, w, a, p, -1.0, first, nt)
+        nt = _leg(d, g, w, p, q, -1.0, first, nt)
+        nt = _leg(d, g, w, q, b, -1.0, first, nt)
+        nt = _leg(d, g, w, a, p2, 1.0, first, nt)
+        nt = _leg(d, g, w, p2, q2, 1.0, first, nt)
+        nt = _leg(d, g, w, q2, b, 1.0, first, nt)
+        return nt, static
+    n = s.succ[p]
+    e = s.pred[q]
+    static += (c(d, a, p2) + c(d, p2, n) - c(d, a, p) - c(d, p, n)
+               + c(d, e, q2) + c(d, q2, b) - c(d, e, q) - c(d, q, b))
+    nt = _leg(d, g, w, a, p, -1.0, first, nt)
+    nt = _leg(d, g, w, p, n, -1.0, first, nt)
+    nt = _leg(d, g, w, e, q, -1.0, first, nt)
+    nt = _leg(d, g, w, q, b, -1.0, first, nt)
+    nt = _leg(d, g, w, a, p2, 1.0, first, nt)
+    nt = _leg(d, g, w, p2, n, 1.0, first, nt)
+    nt = _leg(d, g, w, e, q2, 1.0, first, nt)
+    nt = _leg(d, g, w, q2, b, 1.0, first, nt)
+    return nt, static
+
+
+@kernel
+def _trade_change(d, s, g, w, u, v, r1, r2):  # pragma: no cover
+    """Static plus induced change where transport orders u and v (picks on routes r1 and r2)
+    trade places, each pick at the other's pick and each drop at the other's drop."""
+    nt, static = _order_half(d, s, g, w, u, d.dlv[u], v, d.dlv[v], True, 0, 0.0)
+    nt, static = _order_half(d, s, g, w, v, d.dlv[v], u, d.dlv[u], False, nt, static)
+    return static + _induced(g, w, r1, r2, nt)
+
+
+@kernel
+def _trade(d, s, u, v, r1, r2):  # pragma: no cover
+    """Orders u and v trade places (its own undo)."""
+    exchange(s, u, v)
+    exchange(s, d.dlv[u], d.dlv[v])
+    refresh(d, s, r1)
+    refresh(d, s, r2)
+
+
+@kernel
+def _order_trades(d, s, g, w):  # pragma: no cover
+    """Each transport order against every order on another route: the cheapest trades of
+    places (:func:`_trade_change`) tried until one keeps both routes feasible. Returns the
+    trades applied."""
+    m = d.cost.shape[0]
+    moves = 0
+    for u in range(m):
+        r1 = s.route[u]
+        if r1 < 0 or d.dlv[u] < 0:
+            continue  # unserved, or not an order's pick
+        n = 0
+        for j in range(w.near.shape[1]):
+            v = w.near[u, j]
+            if v < 0:
+                break
+            r2 = s.route[v]
+            if r2 < 0 or r2 == r1:
+                continue
+            n = _offer(w, n, _trade_change(d, s, g, w, u, v, r1, r2), 2, v, -1, r2)
+        for q in range(n):
+            v = w.c_x[q]
+            r2 = w.c_r[q]
+            _trade(d, s, u, v, r1, r2)
+            if route_ok(d, s, r1) and route_ok(d, s, r2):
+                moves += 1
+                _route_flow(d, s, g, r1, w.flow[r1])
+                _route_flow(d, s, g, r2, w.flow[r2])
+                _sum_flows(w)
+                break
+            _trade(d, s, u, v, r1, r2)
+    return moves
+
+
 @kernel
 def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
     """Best improvement per trip, first over trips: each trip of each route against every
     place between two trips of another route (an empty route's start included) and every
     trip there, the cheapest change applied where both routes stay feasible (load on
-    board, distance, windows), until a round applies none. Returns the moves applied."""
+    board, distance, windows); then each order trades places with an order of another
+    route (:func:`_order_trades`), until a round applies none. Returns the moves applied."""
     m = d.cost.shape[0]
     k = d.v_cap.shape[0]
     if not d.paired[0] or d.soft[0] or d.chg_w[0] > 0:
@@ -351,9 +439,24 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                         x = _boundary(s, m + 2 * r1, end1)  # r1's trips have changed: scan it again
                         break
                     _undo(d, s, kind, f1, l1, bx, by, r1, br, p1, q1, p2, q2)
+        moves += _order_trades(d, s, g, w)
         if moves == before:
             break
     return moves
+
+
+def _near_picks(data: FleetData) -> np.ndarray:
+    """(M, NEAR): for each transport order's pick, the picks nearest it both ways."""
+    m = data.cost.shape[0]
+    out = np.full((m, NEAR), -1, np.int64)
+    picks = np.flatnonzero(data.dlv >= 0)
+    k = min(NEAR, len(picks) - 1)
+    if k > 0:
+        both = data.cost[np.ix_(picks, picks)] + data.cost[np.ix_(picks, picks)].T
+        np.fill_diagonal(both, np.inf)
+        nearest = np.argsort(both, axis=1, kind="stable")[:, :k]
+        out[picks, :k] = picks[nearest]
+    return out
 
 
 def concentrate(data: FleetData, routes: list[list[int]], paths: LegPaths, max_rounds: int = 20) -> tuple[list[list[int]], int]:
@@ -366,6 +469,6 @@ def concentrate(data: FleetData, routes: list[list[int]], paths: LegPaths, max_r
     work = _Work(flow=np.zeros((k, n_chains)), total=np.zeros(n_chains), d1=np.zeros(n_chains),
                  d2=np.zeros(n_chains), seen=np.zeros(n_chains, np.bool_), touched=np.zeros(n_chains, np.int64),
                  c_delta=np.zeros(TRIES), c_kind=np.zeros(TRIES, np.int64), c_x=np.zeros(TRIES, np.int64),
-                 c_y=np.zeros(TRIES, np.int64), c_r=np.zeros(TRIES, np.int64))
+                 c_y=np.zeros(TRIES, np.int64), c_r=np.zeros(TRIES, np.int64), near=_near_picks(data))
     moves = trip_descent(data, s, paths, work, max_rounds)
     return get_routes(data, s), int(moves)

@@ -113,6 +113,22 @@ def test_trips_trade_places_where_a_shift_has_no_room_for_more():
     assert _objective(timed, paths, routes)[1] == 0.0
 
 
+def test_orders_of_mixed_trips_trade_places():
+    """Two pallets a trip, each AGV's one trip over both lifts (4 time units) in a shift of
+    5: no trip can join the other's, two orders trading places put each lift on one route
+    (and save the drive between them)."""
+    data, paths = _two_lifts()
+    pairs = make_data(data.dist[:9, :9], data.dist[:9, :9], data.demand, data.priority, np.zeros(2, np.int32),
+                      np.zeros(2, np.int32), np.tile([np.inf, np.inf, 2.0], (2, 1)), data.v_maxdist, drop_of=data.dlv,
+                      time=data.dist[:9, :9], v_shift=np.array([[0.0, 5.0], [0.0, 5.0]]))
+    mixed = [[1, 5, 2, 6], [3, 7, 4, 8]]  # A1 (lift 1), B1 (lift 2), their drops; A2, B2
+    assert _objective(pairs, paths, mixed) == (24.0, 16.0)
+    routes, moves = concentrate(pairs, mixed, paths)
+    assert moves == 1
+    assert _objective(pairs, paths, routes) == (4.0, 0.0)
+    assert _feasible(pairs, routes)
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), timed=st.booleans())
 def test_no_move_makes_a_plan_costlier_or_infeasible(seed, timed):
