@@ -143,6 +143,16 @@ def _sum_flows(w):  # pragma: no cover
 
 
 @kernel
+def _reflow(d, s, g, w, r):  # pragma: no cover
+    """Route r's traversals and the plan's after r changed (counts: exact in floats)."""
+    for e in range(w.total.shape[0]):
+        w.total[e] -= w.flow[r, e]
+    _route_flow(d, s, g, r, w.flow[r])
+    for e in range(w.total.shape[0]):
+        w.total[e] += w.flow[r, e]
+
+
+@kernel
 def _induced(g, w, r1, r2, nt):  # pragma: no cover
     """The exact change of the induced congestion where routes r1 and r2 change their
     traversals by w.d1 and w.d2 on the ``nt`` chains of w.touched; clears them.
@@ -378,9 +388,8 @@ def _order_trades(d, s, g, w):  # pragma: no cover
             _trade(d, s, u, v, r1, r2)
             if route_ok(d, s, r1) and route_ok(d, s, r2):
                 moves += 1
-                _route_flow(d, s, g, r1, w.flow[r1])
-                _route_flow(d, s, g, r2, w.flow[r2])
-                _sum_flows(w)
+                _reflow(d, s, g, w, r1)
+                _reflow(d, s, g, w, r2)
                 break
             _trade(d, s, u, v, r1, r2)
     return moves
@@ -433,9 +442,8 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
                     p1, q1, p2, q2 = _apply(d, s, kind, f1, l1, bx, by, r1, br)
                     if route_ok(d, s, r1) and route_ok(d, s, br):
                         moves += 1
-                        _route_flow(d, s, g, r1, w.flow[r1])
-                        _route_flow(d, s, g, br, w.flow[br])
-                        _sum_flows(w)
+                        _reflow(d, s, g, w, r1)
+                        _reflow(d, s, g, w, br)
                         x = _boundary(s, m + 2 * r1, end1)  # r1's trips have changed: scan it again
                         break
                     _undo(d, s, kind, f1, l1, bx, by, r1, br, p1, q1, p2, q2)

@@ -347,8 +347,9 @@ class Planner:
         # transport family's tuning seeds (bench.transport).
         prices = fleet.CongestionPrices(problem, request, static_paths=request.timed) if congests else None
         clock = fleet.LegClock(problem, request) if congests and request.timed else None
-        # Transport orders: whole trips move between routes priced by the exact congestion,
-        # which a route's own traversals do not add to (the search's prices cannot see it).
+        # Transport orders: whole trips, and orders, move between routes priced by the exact
+        # congestion, which a route's own traversals do not add to (the search's one price
+        # per traversal cannot see it).
         trips = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
