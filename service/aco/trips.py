@@ -467,16 +467,23 @@ def _near_picks(data: FleetData) -> np.ndarray:
     return out
 
 
-def concentrate(data: FleetData, routes: list[list[int]], paths: LegPaths, max_rounds: int = 20) -> tuple[list[list[int]], int]:
-    """Routes (customer places per vehicle, as :func:`~service.aco.routes.set_routes` takes
-    them) after :func:`trip_descent`, and the moves it applied."""
-    s = new_sol(data)
-    set_routes(data, s, routes)
-    n_chains = paths.w.shape[0]
-    k = data.v_cap.shape[0]
-    work = _Work(flow=np.zeros((k, n_chains)), total=np.zeros(n_chains), d1=np.zeros(n_chains),
-                 d2=np.zeros(n_chains), seen=np.zeros(n_chains, np.bool_), touched=np.zeros(n_chains, np.int64),
-                 c_delta=np.zeros(TRIES), c_kind=np.zeros(TRIES, np.int64), c_x=np.zeros(TRIES, np.int64),
-                 c_y=np.zeros(TRIES, np.int64), c_r=np.zeros(TRIES, np.int64), near=_near_picks(data))
-    moves = trip_descent(data, s, paths, work, max_rounds)
-    return get_routes(data, s), int(moves)
+class TripDescent:
+    """:func:`trip_descent` over the plans of one problem, its buffers made once: a fleet
+    search calls it after each of its phases."""
+
+    def __init__(self, data: FleetData, paths: LegPaths):
+        n_chains = paths.w.shape[0]
+        k = data.v_cap.shape[0]
+        self.data, self.paths, self.sol = data, paths, new_sol(data)
+        self.work = _Work(flow=np.zeros((k, n_chains)), total=np.zeros(n_chains), d1=np.zeros(n_chains),
+                          d2=np.zeros(n_chains), seen=np.zeros(n_chains, np.bool_),
+                          touched=np.zeros(n_chains, np.int64), c_delta=np.zeros(TRIES),
+                          c_kind=np.zeros(TRIES, np.int64), c_x=np.zeros(TRIES, np.int64),
+                          c_y=np.zeros(TRIES, np.int64), c_r=np.zeros(TRIES, np.int64), near=_near_picks(data))
+
+    def __call__(self, routes: list[list[int]], max_rounds: int = 20) -> tuple[list[list[int]], int]:
+        """Routes (customer places per vehicle, as :func:`~service.aco.routes.set_routes`
+        takes them) after the descent, and the moves it applied."""
+        set_routes(self.data, self.sol, routes)
+        moves = trip_descent(self.data, self.sol, self.paths, self.work, max_rounds)
+        return get_routes(self.data, self.sol), int(moves)

@@ -31,7 +31,7 @@ from service.aco import (
 )
 from service.aco.fleet import FleetParams, solve_fleet
 from service.aco.routes import plan_penalties
-from service.aco.trips import concentrate
+from service.aco.trips import TripDescent
 from service.config import Settings
 from service.domain import cost as cm
 from service.domain.errors import InvalidRequest, ModelUnavailable, TooLarge
@@ -350,7 +350,8 @@ class Planner:
         # Transport orders: whole trips, and orders, move between routes priced by the exact
         # congestion, which a route's own traversals do not add to (the search's one price
         # per traversal cannot see it).
-        trips = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] else None
+        paths = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] else None
+        trips = TripDescent(data, paths) if paths is not None else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
         best = None  # ((unserved priority, cost), routes, unserved)
@@ -395,8 +396,7 @@ class Planner:
                                  timed_chain=not by_iterations)
             done += result.iterations
             began = time.perf_counter()
-            plans = keep_agvs(data, result.routes if trips is None else concentrate(data, result.routes, trips)[0],
-                              initial)
+            plans = keep_agvs(data, result.routes if trips is None else trips(result.routes)[0], initial)
             if prices is not None:
                 cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 longest = max(longest, time.perf_counter() - began)

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from service.aco.routes import make_data
-from service.aco.trips import LegPaths, concentrate
+from service.aco.trips import LegPaths, TripDescent
 from tests.aco.test_orders import _feasible
 
 
@@ -90,7 +90,7 @@ def test_trips_up_one_lift_gather_on_one_route():
     mixed = [[1, 2, 5, 6], [3, 4, 7, 8]]
     before, induced = _objective(data, paths, mixed)
     assert induced == 16.0
-    routes, moves = concentrate(data, mixed, paths)
+    routes, moves = TripDescent(data, paths)(mixed)
     after, induced = _objective(data, paths, routes)
     assert moves >= 1 and induced == 0.0
     assert after == before - 16.0
@@ -107,7 +107,7 @@ def test_trips_trade_places_where_a_shift_has_no_room_for_more():
     timed = make_data(data.dist[:m, :m], data.dist[:m, :m], data.demand, data.priority, np.zeros(2, np.int32),
                       np.zeros(2, np.int32), data.v_cap, data.v_maxdist, drop_of=data.dlv, time=data.dist[:m, :m],
                       v_shift=np.array([[0.0, 5.0], [0.0, 5.0]]))
-    routes, _ = concentrate(timed, [[1, 2, 5, 6], [3, 4, 7, 8]], paths)
+    routes, _ = TripDescent(timed, paths)([[1, 2, 5, 6], [3, 4, 7, 8]])
     assert _feasible(timed, routes)
     assert [len(route) for route in routes] == [4, 4]
     assert _objective(timed, paths, routes)[1] == 0.0
@@ -123,7 +123,7 @@ def test_orders_of_mixed_trips_trade_places():
                       time=data.dist[:9, :9], v_shift=np.array([[0.0, 5.0], [0.0, 5.0]]))
     mixed = [[1, 5, 2, 6], [3, 7, 4, 8]]  # A1 (lift 1), B1 (lift 2), their drops; A2, B2
     assert _objective(pairs, paths, mixed) == (24.0, 16.0)
-    routes, moves = concentrate(pairs, mixed, paths)
+    routes, moves = TripDescent(pairs, paths)(mixed)
     assert moves == 1
     assert _objective(pairs, paths, routes) == (4.0, 0.0)
     assert _feasible(pairs, routes)
@@ -161,7 +161,9 @@ def test_no_move_makes_a_plan_costlier_or_infeasible(seed, timed):
         plan[int(rng.integers(k))] += [1 + 2 * int(o), 2 + 2 * int(o)]
     if not _feasible(data, plan):
         return
-    routes, _ = concentrate(data, plan, paths)
+    descend = TripDescent(data, paths)
+    routes, _ = descend(plan)
+    assert descend(plan)[0] == routes  # its buffers are left as it found them, for the next phase
     assert _feasible(data, routes)
     assert sorted(x for r in routes for x in r) == list(range(1, m))
     assert _objective(data, paths, routes)[0] <= _objective(data, paths, plan)[0] + 1e-9
