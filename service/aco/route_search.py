@@ -36,6 +36,7 @@ from service.aco.routes import (
     inline,
     joins,
     kernel,
+    legs_only,
     on_time,
     plan_cost,
     refresh,
@@ -531,7 +532,7 @@ def local_search(d, s, x, nbr, order, max_rounds):  # pragma: no cover
 
 
 @inline
-def _order_legs(d, s, p, q, p2, q2):  # pragma: no cover
+def order_legs(d, s, p, q, p2, q2):  # pragma: no cover
     """Change of the leg costs where pick p and its drop q give their places to p2 and q2."""
     a = s.pred[p]
     b = s.succ[q]
@@ -557,8 +558,7 @@ def _swap_orders(d, s, u, v):  # pragma: no cover
         w = d.pin[d.loc[y]]
         if w >= 0 and w != (r2 if (y == u or y == qu) else r1):
             return False
-    exact = not d.soft[0] and d.chg_w[0] <= 0  # a route's cost is then the sum of its legs
-    if exact and _order_legs(d, s, u, qu, v, qv) + _order_legs(d, s, v, qv, u, qu) >= -EPS:
+    if legs_only(d) and order_legs(d, s, u, qu, v, qv) + order_legs(d, s, v, qv, u, qu) >= -EPS:
         return False
     was = s.rcost[r1] + s.rcost[r2]
     exchange(s, u, v)

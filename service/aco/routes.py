@@ -369,6 +369,12 @@ def dd(d, a, b):  # pragma: no cover
 
 
 @inline
+def legs_only(d):  # pragma: no cover
+    """Is a route's cost the sum of its legs (no soft windows' lateness, no change penalty)?"""
+    return not d.soft[0] and d.chg_w[0] <= 0
+
+
+@inline
 def by_position(s):  # pragma: no cover
     """Does solution s keep its routes as arrays by position (Sol.at)?"""
     return s.at.shape[1] > 1

@@ -22,8 +22,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from service.aco.routes import EPS, FleetData, c, get_routes, inline, kernel, new_sol, refresh, set_routes
-from service.aco.route_search import exchange, route_ok
+from service.aco.routes import (
+    EPS, FleetData, c, get_routes, inline, kernel, legs_only, new_sol, refresh, set_routes,
+)
+from service.aco.route_search import exchange, order_legs, route_ok
 
 # The load on board that counts as nothing: sums of picks and drops of real weights
 # leave rounding residue.
@@ -315,24 +317,20 @@ def _undo(d, s, kind, f1, l1, x2, y2, r1, r2, p1, q1, p2, q2):  # pragma: no cov
 
 
 @inline
-def _order_half(d, s, g, w, p, q, p2, q2, first, nt, static):  # pragma: no cover
-    """Mark the legs of one route where its order p -> q gives its places to p2 -> q2;
-    returns the chains touched so far and ``static`` plus the change of its leg costs."""
+def _order_marks(d, s, g, w, p, q, p2, q2, first, nt):  # pragma: no cover
+    """Mark the legs of one route where its order p -> q gives its places to p2 -> q2 (the
+    legs :func:`~service.aco.route_search.order_legs` prices); returns the chains touched so far."""
     a = s.pred[p]
     b = s.succ[q]
     if s.succ[p] == q:
-        static += c(d, a, p2) + c(d, p2, q2) + c(d, q2, b) - c(d, a, p) - c(d, p, q) - c(d, q, b)
         nt = _leg(d, g, w, a, p, -1.0, first, nt)
         nt = _leg(d, g, w, p, q, -1.0, first, nt)
         nt = _leg(d, g, w, q, b, -1.0, first, nt)
         nt = _leg(d, g, w, a, p2, 1.0, first, nt)
         nt = _leg(d, g, w, p2, q2, 1.0, first, nt)
-        nt = _leg(d, g, w, q2, b, 1.0, first, nt)
-        return nt, static
+        return _leg(d, g, w, q2, b, 1.0, first, nt)
     n = s.succ[p]
     e = s.pred[q]
-    static += (c(d, a, p2) + c(d, p2, n) - c(d, a, p) - c(d, p, n)
-               + c(d, e, q2) + c(d, q2, b) - c(d, e, q) - c(d, q, b))
     nt = _leg(d, g, w, a, p, -1.0, first, nt)
     nt = _leg(d, g, w, p, n, -1.0, first, nt)
     nt = _leg(d, g, w, e, q, -1.0, first, nt)
@@ -340,16 +338,18 @@ def _order_half(d, s, g, w, p, q, p2, q2, first, nt, static):  # pragma: no cove
     nt = _leg(d, g, w, a, p2, 1.0, first, nt)
     nt = _leg(d, g, w, p2, n, 1.0, first, nt)
     nt = _leg(d, g, w, e, q2, 1.0, first, nt)
-    nt = _leg(d, g, w, q2, b, 1.0, first, nt)
-    return nt, static
+    return _leg(d, g, w, q2, b, 1.0, first, nt)
 
 
 @kernel
 def _trade_change(d, s, g, w, u, v, r1, r2):  # pragma: no cover
     """Static plus induced change where transport orders u and v (picks on routes r1 and r2)
     trade places, each pick at the other's pick and each drop at the other's drop."""
-    nt, static = _order_half(d, s, g, w, u, d.dlv[u], v, d.dlv[v], True, 0, 0.0)
-    nt, static = _order_half(d, s, g, w, v, d.dlv[v], u, d.dlv[u], False, nt, static)
+    qu = d.dlv[u]
+    qv = d.dlv[v]
+    static = order_legs(d, s, u, qu, v, qv) + order_legs(d, s, v, qv, u, qu)
+    nt = _order_marks(d, s, g, w, u, qu, v, qv, True, 0)
+    nt = _order_marks(d, s, g, w, v, qv, u, qu, False, nt)
     return static + _induced(g, w, r1, r2, nt)
 
 
@@ -404,8 +404,8 @@ def trip_descent(d, s, g, w, max_rounds):  # pragma: no cover
     route (:func:`_order_trades`), until a round applies none. Returns the moves applied."""
     m = d.cost.shape[0]
     k = d.v_cap.shape[0]
-    if not d.paired[0] or d.soft[0] or d.chg_w[0] > 0:
-        return 0  # a route's cost is then more than its legs
+    if not d.paired[0] or not legs_only(d):
+        return 0
     for r in range(k):
         _route_flow(d, s, g, r, w.flow[r])
     _sum_flows(w)
