@@ -25,7 +25,9 @@ aisles, 8-30 AGVs), each at its report seeds. Per instance:
 - static costs at equal time: PyVRP and the service with ``agv_traffic`` 0, both given
   ``--seconds``, compared on the leg costs alone;
 - the service as it plans (a default request with ``time_limit_ms`` = ``--seconds``), and
-  the same request with ``stop_when_converged`` false.
+  the same request with ``stop_when_converged`` false;
+- a floor on the induced congestion no feasible plan goes below (:mod:`bench.induced_floor`:
+  the depot's edge and the lifts, crossed by at least as many routes as their cargo needs).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from service.planning.report import PlannedRoute, leg_arcs, report
 from service.runtime import warmup
 
 from bench.families import FAMILIES, REPORT_SEEDS, TUNING_SEEDS, family_request
+from bench.induced_floor import induced_floor
 
 ROOT = Path(__file__).resolve().parent.parent
 CVRP_X = ROOT.parent / "shared" / "bench-data" / "cvrp-x"
@@ -320,6 +323,7 @@ def bench_warehouse(args: argparse.Namespace) -> None:
                             "lift_util": _reported_lift_util(problem, req, resp),
                             "seconds": resp.solver.elapsed_ms / 1000, "stopped_by": resp.solver.stopped_by},
                 "service-nostop": {"cost": nostop.totals.cost, "seconds": nostop.solver.elapsed_ms / 1000},
+                "induced-floor": induced_floor(problem, req),
             }
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -344,16 +348,18 @@ def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
           f"{' (stop off)' if args.no_stop else ''}; PyVRP congestion-blind {args.blind_seconds:g} s, "
           f"re-routed by best response; all scored with the congestion between routes\n")
     print("| family | static: service / PyVRP, both %g s | total: service / PyVRP-blind %g s | "
-          "service / PyVRP + re-routing | induced: service / blind | max lift util. blind -> re-routed -> service "
+          "service / PyVRP + re-routing | induced: service / blind | no plan below (floor / blind) | max lift util. blind -> re-routed -> service "
           "| service s (stopped by) | stop on / off |" % (args.seconds, args.blind_seconds))
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     ratio = lambda rs, a, b, k="cost": np.mean([r[a][k] / max(r[b][k], 1e-12) for r in rs])  # noqa: E731
+    floor = lambda rs: np.mean([sum(r["induced-floor"].values()) / max(r["pyvrp-blind"]["induced"], 1e-12)  # noqa: E731
+                                for r in rs])
     for name in dict.fromkeys(r["set"] for r in rows):
         rs = [r for r in rows if r["set"] == name]
         stops = ", ".join(f"{k} {v}" for k, v in _count(r["service"]["stopped_by"] for r in rs).items())
         print(f"| {name} | {ratio(rs, 'service-static', 'pyvrp-equal', 'static'):.4f} "
               f"| {ratio(rs, 'service', 'pyvrp-blind'):.4f} | {ratio(rs, 'service', 'pyvrp-reroute'):.4f} "
-              f"| {ratio(rs, 'service', 'pyvrp-blind', 'induced'):.3f} "
+              f"| {ratio(rs, 'service', 'pyvrp-blind', 'induced'):.3f} | {floor(rs):.3f} "
               f"| {np.mean([r['pyvrp-blind']['lift_util'] for r in rs]):.2f} -> "
               f"{np.mean([r['pyvrp-reroute']['lift_util'] for r in rs]):.2f} -> "
               f"{np.mean([r['service']['lift_util'] for r in rs]):.2f} "
@@ -361,7 +367,7 @@ def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
               f"| {ratio(rs, 'service', 'service-nostop'):.4f} |")
     print(f"| **all** | **{ratio(rows, 'service-static', 'pyvrp-equal', 'static'):.4f}** "
           f"| **{ratio(rows, 'service', 'pyvrp-blind'):.4f}** | **{ratio(rows, 'service', 'pyvrp-reroute'):.4f}** "
-          f"| **{ratio(rows, 'service', 'pyvrp-blind', 'induced'):.3f}** | | "
+          f"| **{ratio(rows, 'service', 'pyvrp-blind', 'induced'):.3f}** | **{floor(rows):.3f}** | | "
           f"| **{ratio(rows, 'service', 'service-nostop'):.4f}** |")
 
 
