@@ -69,7 +69,9 @@ def cut_floor(weights: np.ndarray, routes: int) -> float:
 
 
 def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
-    """The bound by cut ("depot", "above z=5", ...); its sum bounds the plan's induced congestion."""
+    """The bound by cut ("depot", "levels above z=0", ...); its sum bounds the plan's induced
+    congestion. The cuts must share no edge (an edge that spans two levels' boundaries would
+    count twice), else a ValueError."""
     g = problem.graph
     if g is None or len(g.edge_length) != len(request.warehouse.edges):
         raise ValueError("the floor reads the request's own edges: a graph without contraction")
@@ -83,13 +85,17 @@ def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
     w = g.edge_time * g.delta * request.cost_model.agv_traffic / g.edge_capacity
     depot = g.index[request.depot]
     node = np.array([g.index[c.node] for c in request.cargo])
-    out = {"depot": cut_floor(w[(ends[:, 0] == depot) | (ends[:, 1] == depot)],
-                              routes_needed(request, np.flatnonzero(node != depot).tolist()))}
+    cuts = {"depot": ((ends[:, 0] == depot) | (ends[:, 1] == depot), node != depot)}
     z = g.xyz[:, 2]
     for h in np.unique(z)[:-1]:
         below = z <= h
-        beyond = np.flatnonzero(below[node] != below[depot]).tolist()
-        cut = below[ends[:, 0]] != below[ends[:, 1]]
-        out[f"levels above z={h:g}" if below[depot] else f"levels at or below z={h:g}"] = \
-            cut_floor(w[cut], routes_needed(request, beyond))
+        name = f"levels above z={h:g}" if below[depot] else f"levels at or below z={h:g}"
+        cuts[name] = (below[ends[:, 0]] != below[ends[:, 1]], below[node] != below[depot])
+    used = np.zeros(len(ends), bool)
+    out = {}
+    for name, (edges, beyond) in cuts.items():
+        if (used & edges).any():
+            raise ValueError(f"cut {name!r} shares an edge with another: the floors would not add up")
+        used |= edges
+        out[name] = cut_floor(w[edges], routes_needed(request, np.flatnonzero(beyond).tolist()))
     return out

@@ -51,3 +51,15 @@ def test_floor_refuses_agvs_away_from_the_depot():
     req = PlanRequest.model_validate(body)
     with pytest.raises(ValueError, match="depot"):
         induced_floor(build_problem(req), req)
+
+
+def test_floor_refuses_cuts_that_share_an_edge():
+    """An edge from level 0 straight to level 2 lies in both level cuts: it would count twice."""
+    body = fleet_request(10, 2, seed=2, levels=3, aisles=4, slots=8)
+    z = {n["id"]: n["z"] for n in body["warehouse"]["nodes"]}
+    low = next(i for i, v in z.items() if v == 0 and i != body["depot"])
+    high = next(i for i, v in z.items() if v == max(z.values()))
+    body["warehouse"]["edges"].append({"source": low, "target": high})
+    req = PlanRequest.model_validate(body)
+    with pytest.raises(ValueError, match="shares an edge"):
+        induced_floor(build_problem(req), req)
