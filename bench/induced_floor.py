@@ -18,7 +18,7 @@ more routes than R cannot go below it. Cuts with no edge in common add up.
 
 The cuts used: the depot's own edges (every cargo off the depot lies beyond them) and, for
 each level, the edges between the levels at or below it and those above (lifts, in a
-warehouse). Aisles and cross aisles are left out, so the bound is below the true least
+warehouse), each where it shares no edge with the cuts before it. Aisles and cross aisles are left out, so the bound is below the true least
 congestion. It holds where every AGV starts and ends at the depot with nothing on board and
 every cargo is brought to the depot, as in the families.
 """
@@ -70,8 +70,8 @@ def cut_floor(weights: np.ndarray, routes: int) -> float:
 
 def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
     """The bound by cut ("depot", "levels above z=0", ...); its sum bounds the plan's induced
-    congestion. The cuts must share no edge (an edge that spans two levels' boundaries would
-    count twice), else a ValueError."""
+    congestion. A cut that shares an edge with one before it (a lift from the depot itself, an
+    edge that spans two levels' boundaries) is left out: its edge would count twice."""
     g = problem.graph
     if g is None or len(g.edge_length) != len(request.warehouse.edges):
         raise ValueError("the floor reads the request's own edges: a graph without contraction")
@@ -95,7 +95,7 @@ def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
     out = {}
     for name, (edges, beyond) in cuts.items():
         if (used & edges).any():
-            raise ValueError(f"cut {name!r} shares an edge with another: the floors would not add up")
+            continue
         used |= edges
         out[name] = cut_floor(w[edges], routes_needed(request, np.flatnonzero(beyond).tolist()))
     return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.families import family_request
 from bench.induced_floor import cut_floor, induced_floor, routes_needed
 from service.config import Settings
 from service.domain.problem import build_problem
@@ -39,7 +40,7 @@ def test_plans_pay_at_least_the_floor(seed):
     body = fleet_request(40, 5, seed=seed, levels=3, aisles=6, slots=10, solver={"iterations": 3, "seed": 1})
     req = PlanRequest.model_validate(body)
     floor = induced_floor(build_problem(req), req)
-    assert list(floor) == ["depot", "levels above z=0", "levels above z=4"]  # three levels, 4 apart
+    assert set(floor) <= {"depot", "levels above z=0", "levels above z=4"}  # 4 apart; a lift at the depot
     resp = Planner(Settings(warmup=False)).plan(req)
     assert sum(floor.values()) > 0
     assert resp.totals.induced_congestion >= sum(floor.values()) - 1e-9
@@ -53,13 +54,13 @@ def test_floor_refuses_agvs_away_from_the_depot():
         induced_floor(build_problem(req), req)
 
 
-def test_floor_refuses_cuts_that_share_an_edge():
-    """An edge from level 0 straight to level 2 lies in both level cuts: it would count twice."""
-    body = fleet_request(10, 2, seed=2, levels=3, aisles=4, slots=8)
-    z = {n["id"]: n["z"] for n in body["warehouse"]["nodes"]}
-    low = next(i for i, v in z.items() if v == 0 and i != body["depot"])
-    high = next(i for i, v in z.items() if v == max(z.values()))
-    body["warehouse"]["edges"].append({"source": low, "target": high})
+def test_cuts_that_share_an_edge_count_once():
+    """An edge from level 0 straight to level 2 lies in both level cuts: the second is left
+    out. (The service's own generator puts a lift at the depot: there the depot's cut goes
+    first and level 0's is left out.)"""
+    body = family_request("sparse-k8", 1)
     req = PlanRequest.model_validate(body)
-    with pytest.raises(ValueError, match="shares an edge"):
-        induced_floor(build_problem(req), req)
+    assert list(induced_floor(build_problem(req), req)) == ["depot", "levels above z=0", "levels above z=5"]
+    body["warehouse"]["edges"].append({"source": "L0A3B5", "target": "L2A3B5"})
+    req = PlanRequest.model_validate(body)
+    assert list(induced_floor(build_problem(req), req)) == ["depot", "levels above z=0"]
