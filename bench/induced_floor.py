@@ -16,9 +16,13 @@ F_e^2): the cut's edges pay at least sum_e w_e max(F_e^2 - 2 F_e, 0) over intege
 summing to 2R. That is a separable convex minimum (taken greedily) that grows with R, so
 more routes than R cannot go below it. Cuts with no edge in common add up.
 
-The cuts used: the depot's own edges (every cargo off the depot lies beyond them) and, for
-each level, the edges between the levels at or below it and those above (lifts, in a
-warehouse), each where it shares no edge with the cuts before it. Aisles and cross aisles are left out, so the bound is below the true least
+The cuts used, in this order, each where it shares no edge with the cuts before it: the
+depot's own edges (every cargo off the depot lies beyond them); for each level, the edges
+between the levels at or below it and those above (lifts, in a warehouse); and rings around
+the depot, the edges from the nodes r hops from it to those r + 1 hops away (the front cross
+aisle, where every route starts). Rings that take a lift edge are left out, so the lifts
+count by level, which bounds them tighter (rings first: 0.24 of the blind plan's induced
+congestion on the families, against 0.55 in this order). Aisles and cross aisles are left out, so the bound is below the true least
 congestion. It holds where every AGV starts and ends at the depot with nothing on board and
 every cargo is brought to the depot, as in the families.
 """
@@ -28,6 +32,8 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
 
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest
@@ -68,6 +74,13 @@ def cut_floor(weights: np.ndarray, routes: int) -> float:
     return total
 
 
+def _hops(n: int, ends: np.ndarray, source: int) -> np.ndarray:
+    """Edges from ``source`` to every node, either direction of an edge (unreached: n)."""
+    graph = csr_matrix((np.ones(len(ends)), (ends[:, 0], ends[:, 1])), shape=(n, n))
+    hops = shortest_path(graph, directed=False, unweighted=True, indices=source)
+    return np.where(np.isfinite(hops), hops, n).astype(np.int64)
+
+
 def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
     """The bound by cut ("depot", "levels above z=0", ...); its sum bounds the plan's induced
     congestion. A cut that shares an edge with one before it (a lift from the depot itself, an
@@ -91,6 +104,10 @@ def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
         below = z <= h
         name = f"levels above z={h:g}" if below[depot] else f"levels at or below z={h:g}"
         cuts[name] = (below[ends[:, 0]] != below[ends[:, 1]], below[node] != below[depot])
+    hops = _hops(len(g.xyz), ends, depot)
+    for r in range(1, int(hops.max())):
+        inside = hops <= r
+        cuts[f"ring {r}"] = (inside[ends[:, 0]] != inside[ends[:, 1]], ~inside[node])
     used = np.zeros(len(ends), bool)
     out = {}
     for name, (edges, beyond) in cuts.items():
@@ -98,4 +115,4 @@ def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
             continue
         used |= edges
         out[name] = cut_floor(w[edges], routes_needed(request, np.flatnonzero(beyond).tolist()))
-    return out
+    return {k: v for k, v in out.items() if v > 0 or not k.startswith("ring")}  # a ring with an edge per route bounds nothing

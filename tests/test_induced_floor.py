@@ -40,7 +40,7 @@ def test_plans_pay_at_least_the_floor(seed):
     body = fleet_request(40, 5, seed=seed, levels=3, aisles=6, slots=10, solver={"iterations": 3, "seed": 1})
     req = PlanRequest.model_validate(body)
     floor = induced_floor(build_problem(req), req)
-    assert set(floor) <= {"depot", "levels above z=0", "levels above z=4"}  # 4 apart; a lift at the depot
+    assert {"depot", "levels above z=4"} <= set(floor)  # levels 4 apart; level 0's cut shares the depot's lift
     resp = Planner(Settings(warmup=False)).plan(req)
     assert sum(floor.values()) > 0
     assert resp.totals.induced_congestion >= sum(floor.values()) - 1e-9
@@ -60,7 +60,7 @@ def test_cuts_that_share_an_edge_count_once():
     first and level 0's is left out.)"""
     body = family_request("sparse-k8", 1)
     req = PlanRequest.model_validate(body)
-    assert list(induced_floor(build_problem(req), req)) == ["depot", "levels above z=0", "levels above z=5"]
+    assert list(induced_floor(build_problem(req), req))[:3] == ["depot", "levels above z=0", "levels above z=5"]
     body["warehouse"]["edges"].append({"source": "L0A3B5", "target": "L2A3B5"})
     req = PlanRequest.model_validate(body)
-    assert list(induced_floor(build_problem(req), req)) == ["depot", "levels above z=0"]
+    assert list(induced_floor(build_problem(req), req))[:3] == ["depot", "levels above z=0", "ring 1"]
