@@ -27,7 +27,8 @@ aisles, 8-30 AGVs), each at its report seeds. Per instance:
 - the service as it plans (a default request with ``time_limit_ms`` = ``--seconds``), and
   the same request with ``stop_when_converged`` false;
 - a floor on the induced congestion no feasible plan goes below (:mod:`bench.induced_floor`:
-  the depot's edge and the lifts, crossed by at least as many routes as their cargo needs).
+  the depot's edge, the lifts and rings around the depot, each crossed by at least as many
+  routes as the cargo beyond it needs).
 """
 
 from __future__ import annotations
@@ -348,8 +349,9 @@ def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
           f"{' (stop off)' if args.no_stop else ''}; PyVRP congestion-blind {args.blind_seconds:g} s, "
           f"re-routed by best response; all scored with the congestion between routes\n")
     print("| family | static: service / PyVRP, both %g s | total: service / PyVRP-blind %g s | "
-          "service / PyVRP + re-routing | induced: service / blind | no plan below (floor / blind) | max lift util. blind -> re-routed -> service "
-          "| service s (stopped by) | stop on / off |" % (args.seconds, args.blind_seconds))
+          "service / PyVRP + re-routing | induced: service / blind | no plan below (floor / blind) "
+          "| max lift util. blind -> re-routed -> service | service s (stopped by) | stop on / off |"
+          % (args.seconds, args.blind_seconds))
     print("|---|---|---|---|---|---|---|---|---|")
     ratio = lambda rs, a, b, k="cost": np.mean([r[a][k] / max(r[b][k], 1e-12) for r in rs])  # noqa: E731
     floor = lambda rs: np.mean([sum(r["induced-floor"].values()) / max(r["pyvrp-blind"]["induced"], 1e-12)  # noqa: E731
