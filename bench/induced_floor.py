@@ -22,7 +22,8 @@ between the levels at or below it and those above (lifts, in a warehouse); and r
 the depot, the edges from the nodes r hops from it to those r + 1 hops away (the front cross
 aisle, where every route starts). Rings that take a lift edge are left out, so the lifts
 count by level, which bounds them tighter (rings first: 0.24 of the blind plan's induced
-congestion on the families, against 0.55 in this order). Aisles and cross aisles are left out, so the bound is below the true least
+congestion on the families, against 0.55 in this order). Rings further out have an edge for
+every route that must cross and bound nothing, so the bound is below the true least
 congestion. It holds where every AGV starts and ends at the depot with nothing on board and
 every cargo is brought to the depot, as in the families.
 """
@@ -37,6 +38,7 @@ from scipy.sparse.csgraph import shortest_path
 
 from service.domain.problem import Problem
 from service.domain.schemas import PlanRequest
+from service.planning.fleet import interaction_weights
 
 
 def routes_needed(request: PlanRequest, cargo: list[int]) -> int:
@@ -95,7 +97,9 @@ def induced_floor(problem: Problem, request: PlanRequest) -> dict[str, float]:
         raise ValueError("the floor holds where every AGV starts and ends at the depot, empty, and every cargo "
                          "is a pick for the depot")
     ends = np.array([(g.index[e.source], g.index[e.target]) for e in request.warehouse.edges])
-    w = g.edge_time * g.delta * request.cost_model.agv_traffic / g.edge_capacity
+    w = interaction_weights(problem, request)
+    if w is None:  # routes that cannot congest each other
+        w = np.zeros(len(ends))
     depot = g.index[request.depot]
     node = np.array([g.index[c.node] for c in request.cargo])
     cuts = {"depot": ((ends[:, 0] == depot) | (ends[:, 1] == depot), node != depot)}
