@@ -30,7 +30,7 @@ from service.aco import (
     symmetric_costs,
 )
 from service.aco.fleet import FleetParams, solve_fleet
-from service.aco.routes import plan_penalties
+from service.aco.routes import legs_only, plan_penalties
 from service.aco.trips import TripDescent
 from service.config import Settings
 from service.domain import cost as cm
@@ -349,8 +349,9 @@ class Planner:
         clock = fleet.LegClock(problem, request) if congests and request.timed else None
         # Transport orders: whole trips, and orders, move between routes priced by the exact
         # congestion, which a route's own traversals do not add to (the search's one price
-        # per traversal cannot see it).
-        paths = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] else None
+        # per traversal cannot see it). Only where a route's cost is its legs: the moves do
+        # not price lateness past a soft window nor a change penalty.
+        paths = fleet.leg_paths(problem, request, moving) if congests and data.paired[0] and legs_only(data) else None
         trips = TripDescent(data, paths) if paths is not None else None
         limits = [np.inf if a.max_distance is None else a.max_distance for a in agvs]
         bounds = [*_FLEET_PRICE_AT, None] if congests else [None]
