@@ -1,4 +1,5 @@
-"""Command line: serve, plan a request file, export the OpenAPI contract, train."""
+"""Command line: serve, plan a request file, compile the kernels, export the OpenAPI contract,
+train."""
 
 from __future__ import annotations
 
@@ -47,6 +48,26 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compile(args: argparse.Namespace) -> int:
+    """Plan the warm-up requests once, so that numba writes every kernel to its on-disk
+    cache: a container image that runs this when it is built answers /readyz in seconds
+    instead of compiling for minutes at each start (on a CPU of the same kind)."""
+    import time
+
+    from service.config import get_settings
+    from service.planning.planner import Planner
+    from service.runtime import warmup
+    from service.store import ModelStore
+
+    settings = get_settings()
+    store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
+    store.reload()
+    t = time.perf_counter()
+    warmup.compile_kernels(Planner(settings, store), neural=store.default() is not None)
+    logging.getLogger("service").info("kernels compiled in %.1f s", time.perf_counter() - t)
+    return 0
+
+
 def _openapi(args: argparse.Namespace) -> int:
     from service.api.openapi import render
 
@@ -70,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("request", help="path of a PlanRequest JSON file")
     p.add_argument("--svg", metavar="FILE", help="also write the plan's picture (SVG) to FILE")
     p.set_defaults(func=_plan)
+    p = sub.add_parser("compile", help="compile every kernel into numba's on-disk cache and exit")
+    p.set_defaults(func=_compile)
     p = sub.add_parser("openapi", help="print (or write) the OpenAPI contract")
     p.add_argument("-o", "--output")
     p.set_defaults(func=_openapi)
