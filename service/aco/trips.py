@@ -67,7 +67,7 @@ class _Work(NamedTuple):
     near: np.ndarray  # (M, NEAR) int64 the picks nearest each pick (-1 after the last)
 
 
-@inline
+@kernel
 def _mark(g, i, j, sign, acc, w, nt):  # pragma: no cover
     """Add ``sign`` to ``acc`` on every chain of the leg place i -> place j, listing the
     chains not touched yet after the ``nt`` in ``w.touched``; returns the new count."""
