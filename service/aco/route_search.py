@@ -829,7 +829,7 @@ def _with_room(d, s, x, pending, np_, n_empty):  # pragma: no cover
     return count
 
 
-@inline
+@kernel
 def _price_on(d, s, x, q, z, j, r, gap, log_keep, arrays, timed, soft, changing):  # pragma: no cover
     """x.g_delta / g_place[q, j]: customer z's cheapest place on route r (inf: none)."""
     lz = d.loc[z]
@@ -866,6 +866,7 @@ def _greedy_recreate(d, s, x, pending, np_, nr, log_keep, nt):  # pragma: no cov
     soft = d.soft[0]
     changing = d.chg_w[0] > 0
     arrays = by_position(s)
+    no_blink = blink_gap(0.0)  # not the literal: a second compile of _price_on for it
     for q in range(np_):
         gap = blink_gap(log_keep)
         for j in range(nr):
@@ -893,7 +894,7 @@ def _greedy_recreate(d, s, x, pending, np_, nr, log_keep, nt):  # pragma: no cov
             x.g_delta[top, j] = x.g_delta[n, j]
             x.g_place[top, j] = x.g_place[n, j]
         for q in range(n):
-            _price_on(d, s, x, q, pending[q], top_j, r, 1 << 62, log_keep, arrays, timed, soft, changing)
+            _price_on(d, s, x, q, pending[q], top_j, r, no_blink, log_keep, arrays, timed, soft, changing)
     return nt
 
 

@@ -181,22 +181,23 @@ def _parked(d, a, b):  # pragma: no cover
     return a >= m and b >= m and c(d, a, b) == 0.0
 
 
-@inline
-def _leg(d, g, w, a, b, sign, first, nt):  # pragma: no cover
-    """Mark the leg node a -> node b with ``sign`` into the first route's change (w.d1) or
-    the second's (w.d2)."""
+@kernel
+def _leg(d, g, w, a, b, sign, acc, nt):  # pragma: no cover
+    """Mark the leg node a -> node b with ``sign`` into ``acc``, the first route's change
+    (w.d1) or the second's (w.d2). A kernel, not inlined: the change kernels mark up to 28
+    legs each, and inlined they compiled for 20-47 s."""
     if _parked(d, a, b):
         return nt
-    return _mark(g, d.loc[a], d.loc[b], sign, w.d1 if first else w.d2, w, nt)
+    return _mark(g, d.loc[a], d.loc[b], sign, acc, w, nt)
 
 
 @inline
-def _inner(d, s, g, w, f, l, sign, first, nt):  # pragma: no cover
+def _inner(d, s, g, w, f, l, sign, acc, nt):  # pragma: no cover
     """Mark the legs inside the trip f..l."""
     x = f
     while x != l:
         y = s.succ[x]
-        nt = _leg(d, g, w, x, y, sign, first, nt)
+        nt = _leg(d, g, w, x, y, sign, acc, nt)
         x = y
     return nt
 
@@ -238,14 +239,14 @@ def _relocate_change(d, s, g, w, f, l, at, r1, r2):  # pragma: no cover
     q1 = s.succ[l]
     b = s.succ[at]
     static = c(d, p1, q1) - c(d, p1, f) - c(d, l, q1) + c(d, at, f) + c(d, l, b) - c(d, at, b)
-    nt = _leg(d, g, w, p1, f, -1.0, True, 0)
-    nt = _leg(d, g, w, l, q1, -1.0, True, nt)
-    nt = _leg(d, g, w, p1, q1, 1.0, True, nt)
-    nt = _inner(d, s, g, w, f, l, -1.0, True, nt)
-    nt = _leg(d, g, w, at, b, -1.0, False, nt)
-    nt = _leg(d, g, w, at, f, 1.0, False, nt)
-    nt = _leg(d, g, w, l, b, 1.0, False, nt)
-    nt = _inner(d, s, g, w, f, l, 1.0, False, nt)
+    nt = _leg(d, g, w, p1, f, -1.0, w.d1, 0)
+    nt = _leg(d, g, w, l, q1, -1.0, w.d1, nt)
+    nt = _leg(d, g, w, p1, q1, 1.0, w.d1, nt)
+    nt = _inner(d, s, g, w, f, l, -1.0, w.d1, nt)
+    nt = _leg(d, g, w, at, b, -1.0, w.d2, nt)
+    nt = _leg(d, g, w, at, f, 1.0, w.d2, nt)
+    nt = _leg(d, g, w, l, b, 1.0, w.d2, nt)
+    nt = _inner(d, s, g, w, f, l, 1.0, w.d2, nt)
     return static + _induced(g, w, r1, r2, nt)
 
 
@@ -258,18 +259,18 @@ def _exchange_change(d, s, g, w, f1, l1, f2, l2, r1, r2):  # pragma: no cover
     q2 = s.succ[l2]
     static = (c(d, p1, f2) + c(d, l2, q1) + c(d, p2, f1) + c(d, l1, q2)
               - c(d, p1, f1) - c(d, l1, q1) - c(d, p2, f2) - c(d, l2, q2))
-    nt = _leg(d, g, w, p1, f1, -1.0, True, 0)
-    nt = _leg(d, g, w, l1, q1, -1.0, True, nt)
-    nt = _leg(d, g, w, p1, f2, 1.0, True, nt)
-    nt = _leg(d, g, w, l2, q1, 1.0, True, nt)
-    nt = _inner(d, s, g, w, f1, l1, -1.0, True, nt)
-    nt = _inner(d, s, g, w, f2, l2, 1.0, True, nt)
-    nt = _leg(d, g, w, p2, f2, -1.0, False, nt)
-    nt = _leg(d, g, w, l2, q2, -1.0, False, nt)
-    nt = _leg(d, g, w, p2, f1, 1.0, False, nt)
-    nt = _leg(d, g, w, l1, q2, 1.0, False, nt)
-    nt = _inner(d, s, g, w, f2, l2, -1.0, False, nt)
-    nt = _inner(d, s, g, w, f1, l1, 1.0, False, nt)
+    nt = _leg(d, g, w, p1, f1, -1.0, w.d1, 0)
+    nt = _leg(d, g, w, l1, q1, -1.0, w.d1, nt)
+    nt = _leg(d, g, w, p1, f2, 1.0, w.d1, nt)
+    nt = _leg(d, g, w, l2, q1, 1.0, w.d1, nt)
+    nt = _inner(d, s, g, w, f1, l1, -1.0, w.d1, nt)
+    nt = _inner(d, s, g, w, f2, l2, 1.0, w.d1, nt)
+    nt = _leg(d, g, w, p2, f2, -1.0, w.d2, nt)
+    nt = _leg(d, g, w, l2, q2, -1.0, w.d2, nt)
+    nt = _leg(d, g, w, p2, f1, 1.0, w.d2, nt)
+    nt = _leg(d, g, w, l1, q2, 1.0, w.d2, nt)
+    nt = _inner(d, s, g, w, f2, l2, -1.0, w.d2, nt)
+    nt = _inner(d, s, g, w, f1, l1, 1.0, w.d2, nt)
     return static + _induced(g, w, r1, r2, nt)
 
 
@@ -317,28 +318,28 @@ def _undo(d, s, kind, f1, l1, x2, y2, r1, r2, p1, q1, p2, q2):  # pragma: no cov
 
 
 @inline
-def _order_marks(d, s, g, w, p, q, p2, q2, first, nt):  # pragma: no cover
+def _order_marks(d, s, g, w, p, q, p2, q2, acc, nt):  # pragma: no cover
     """Mark the legs of one route where its order p -> q gives its places to p2 -> q2 (the
     legs :func:`~service.aco.route_search.order_legs` prices); returns the chains touched so far."""
     a = s.pred[p]
     b = s.succ[q]
     if s.succ[p] == q:
-        nt = _leg(d, g, w, a, p, -1.0, first, nt)
-        nt = _leg(d, g, w, p, q, -1.0, first, nt)
-        nt = _leg(d, g, w, q, b, -1.0, first, nt)
-        nt = _leg(d, g, w, a, p2, 1.0, first, nt)
-        nt = _leg(d, g, w, p2, q2, 1.0, first, nt)
-        return _leg(d, g, w, q2, b, 1.0, first, nt)
+        nt = _leg(d, g, w, a, p, -1.0, acc, nt)
+        nt = _leg(d, g, w, p, q, -1.0, acc, nt)
+        nt = _leg(d, g, w, q, b, -1.0, acc, nt)
+        nt = _leg(d, g, w, a, p2, 1.0, acc, nt)
+        nt = _leg(d, g, w, p2, q2, 1.0, acc, nt)
+        return _leg(d, g, w, q2, b, 1.0, acc, nt)
     n = s.succ[p]
     e = s.pred[q]
-    nt = _leg(d, g, w, a, p, -1.0, first, nt)
-    nt = _leg(d, g, w, p, n, -1.0, first, nt)
-    nt = _leg(d, g, w, e, q, -1.0, first, nt)
-    nt = _leg(d, g, w, q, b, -1.0, first, nt)
-    nt = _leg(d, g, w, a, p2, 1.0, first, nt)
-    nt = _leg(d, g, w, p2, n, 1.0, first, nt)
-    nt = _leg(d, g, w, e, q2, 1.0, first, nt)
-    return _leg(d, g, w, q2, b, 1.0, first, nt)
+    nt = _leg(d, g, w, a, p, -1.0, acc, nt)
+    nt = _leg(d, g, w, p, n, -1.0, acc, nt)
+    nt = _leg(d, g, w, e, q, -1.0, acc, nt)
+    nt = _leg(d, g, w, q, b, -1.0, acc, nt)
+    nt = _leg(d, g, w, a, p2, 1.0, acc, nt)
+    nt = _leg(d, g, w, p2, n, 1.0, acc, nt)
+    nt = _leg(d, g, w, e, q2, 1.0, acc, nt)
+    return _leg(d, g, w, q2, b, 1.0, acc, nt)
 
 
 @kernel
@@ -348,8 +349,8 @@ def _trade_change(d, s, g, w, u, v, r1, r2):  # pragma: no cover
     qu = d.dlv[u]
     qv = d.dlv[v]
     static = order_legs(d, s, u, qu, v, qv) + order_legs(d, s, v, qv, u, qu)
-    nt = _order_marks(d, s, g, w, u, qu, v, qv, True, 0)
-    nt = _order_marks(d, s, g, w, v, qv, u, qu, False, nt)
+    nt = _order_marks(d, s, g, w, u, qu, v, qv, w.d1, 0)
+    nt = _order_marks(d, s, g, w, v, qv, u, qu, w.d2, nt)
     return static + _induced(g, w, r1, r2, nt)
 
 
