@@ -829,6 +829,9 @@ def _with_room(d, s, x, pending, np_, n_empty):  # pragma: no cover
     return count
 
 
+# A kernel, not inlined: a route's whole insertion scan, which inlined twice into
+# _greedy_recreate took 29-36 s to compile (bench/RESULTS.md, "Compile time"); a greedy step
+# prices whole routes, so the call costs nothing measurable.
 @kernel
 def _price_on(d, s, x, q, z, j, r, gap, log_keep, arrays, timed, soft, changing):  # pragma: no cover
     """x.g_delta / g_place[q, j]: customer z's cheapest place on route r (inf: none)."""
