@@ -438,30 +438,36 @@ def _or_opt_on_time(d, s, u, z, v, y, first, last, rev, apart):  # pragma: no co
 
 @kernel
 def _try_pair(d, s, u, v):  # pragma: no cover
-    """The moves between customer u and its neighbour v; True once one improved."""
+    """The moves between customer u and its neighbour v; True once one improved.
+
+    The moves are inlined, each at one call inside a loop over the places it is tried at
+    (relocate at two), in the order they are tried: written out, with or_opt inlined twice
+    and two_opt_star three times, the kernel took numba some 23 s to compile. A move that
+    does not improve changes nothing, so what is read before it (v's predecessor) holds
+    after it."""
     m = d.cost.shape[0]
-    if relocate(d, s, u, v):
-        return True
     pv = s.pred[v]
-    if pv != u and relocate(d, s, u, pv):
-        return True
+    for t in range(2):  # u after v, then after v's predecessor
+        if t == 1 and pv == u:
+            break
+        if relocate(d, s, u, v if t == 0 else pv):
+            return True
     if swap(d, s, u, v):
         return True
     for length in range(2, 4):
-        if or_opt(d, s, u, length, v, False) or or_opt(d, s, u, length, v, True):
+        for back in range(2):
+            if or_opt(d, s, u, length, v, back == 1):
+                return True
+    if s.route[u] != s.route[v]:
+        for t in range(3):
+            a = v if t == 1 else u
+            b = s.pred[u] if t == 1 else (pv if t == 0 else v)
+            if two_opt_star(d, s, a, b):
+                return True
+    else:
+        first = s.pos[u] < s.pos[v]
+        if two_opt(d, s, u if first else v, v if first else u):
             return True
-    ru = s.route[u]
-    rv = s.route[v]
-    if ru != rv:
-        if two_opt_star(d, s, u, pv) or two_opt_star(d, s, v, s.pred[u]):
-            return True
-        if two_opt_star(d, s, u, v):
-            return True
-    elif s.pos[u] < s.pos[v]:
-        if two_opt(d, s, u, v):
-            return True
-    elif two_opt(d, s, v, u):
-        return True
     if s.pred[u] >= m and relocate(d, s, v, s.pred[u]):
         return True  # v to the front of u's route
     return False
