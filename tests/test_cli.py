@@ -33,7 +33,10 @@ def test_plan_command_reports_bad_input(tmp_path):
 
 def test_compile_command_fills_numba_cache(tmp_path):
     """What the image runs when it is built: every warm-up plan, so that the kernels are on
-    disk (an index per cached module) before the first start."""
+    disk (an index per cached module) before the first start. On a cache the suite has
+    already filled the index was there before; an empty cache would make this test the
+    suite's whole compile (minutes), so the image check (../shared/tools/image-check) is
+    what shows a fresh image ready without compiling."""
     out = subprocess.run([sys.executable, "-m", "service", "compile"], capture_output=True, text=True,
                          timeout=600, env={**os.environ, "NAHACO_MODEL_STORE": str(tmp_path / "none")})
     assert out.returncode == 0, out.stderr

@@ -459,14 +459,18 @@ def _try_pair(d, s, u, v):  # pragma: no cover
             if or_opt(d, s, u, length, v, back == 1):
                 return True
     if s.route[u] != s.route[v]:
-        for t in range(3):
-            a = v if t == 1 else u
-            b = s.pred[u] if t == 1 else (pv if t == 0 else v)
+        for t in range(3):  # the tails after u and v's predecessor, after v and u's, after u and v
+            if t == 0:
+                a, b = u, pv
+            elif t == 1:
+                a, b = v, s.pred[u]
+            else:
+                a, b = u, v
             if two_opt_star(d, s, a, b):
                 return True
     else:
-        first = s.pos[u] < s.pos[v]
-        if two_opt(d, s, u if first else v, v if first else u):
+        a, b = (u, v) if s.pos[u] < s.pos[v] else (v, u)
+        if two_opt(d, s, a, b):
             return True
     if s.pred[u] >= m and relocate(d, s, v, s.pred[u]):
         return True  # v to the front of u's route
