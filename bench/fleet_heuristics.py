@@ -26,6 +26,7 @@ from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.planner import Planner
+from service.model.threads import single_threaded_kernels
 from service.runtime import warmup
 from service.store import ModelStore
 
@@ -41,6 +42,7 @@ def collect(args: argparse.Namespace) -> Costs:
     settings = Settings(warmup=False)
     store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
     store.reload()
+    single_threaded_kernels()  # as the service runs the network
     print(f"model {store.get(None).ref.name}/{store.get(None).ref.version}")
     planner = Planner(settings, store)
     for h in HEURISTICS:  # compile the kernels and load the model before any clock starts

@@ -38,6 +38,7 @@ from service.aco.construct import nearest_neighbour
 from service.config import get_settings
 from service.domain.cost import expert_heuristic, tour_cost
 from service.domain.problem import Problem
+from service.model.threads import single_threaded_kernels
 from service.store import LoadedModel, ModelStore
 
 Heuristic = tuple[Callable[[Problem], np.ndarray], float]  # (eta of a problem, beta)
@@ -47,6 +48,7 @@ def load_model() -> LoadedModel:
     cfg = get_settings()
     store = ModelStore(cfg.model_store, cfg.model_name, cfg.model_version)
     store.reload()
+    single_threaded_kernels()  # as the service runs the network
     model = store.default()
     if model is None:
         raise SystemExit(f"no model in {cfg.model_store}")

@@ -24,10 +24,12 @@ def _plan(args: argparse.Namespace) -> int:
     from service.config import get_settings
     from service.domain.errors import ServiceError
     from service.domain.schemas import PlanRequest
+    from service.model.threads import single_threaded_kernels
     from service.planning.planner import Planner
     from service.store import ModelStore
 
     settings = get_settings()
+    single_threaded_kernels()  # as the service plans
     try:
         request = PlanRequest.model_validate_json(Path(args.request).read_bytes())
         store = ModelStore(settings.model_store, settings.model_name, settings.model_version)

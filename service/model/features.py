@@ -50,7 +50,7 @@ def _by_mean(v: np.ndarray) -> np.ndarray:
     return v / m if m > 0 else np.zeros_like(v)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _leg_features(cost: np.ndarray, distance: np.ndarray, congestion: np.ndarray,
                   cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """EDGE_FEATURES per candidate leg i -> cand[i, m] and DYNAMIC_FEATURES per stop, in
@@ -119,7 +119,7 @@ def build(problem: Problem, k: int) -> Features:
 OFF_CANDIDATE = 1e-4  # heuristic scale of legs outside the candidate graph
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _off_candidate(cost: np.ndarray) -> np.ndarray:
     flat_cost = cost.ravel()
     least = np.inf  # the least positive cost: 1 / least is the largest finite 1 / c, rounding being monotone

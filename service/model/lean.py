@@ -55,7 +55,7 @@ def _silu(x):
     return x * _sigmoid(x)
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _spatial(x, w, xv, node_b, ew, edge_b, dst, k):
     """One layer (Eq. 13-16) in place, batch norm folded into the weights, given its node
     maps ``xv + node_b`` = [x1 | x2 | x3 | x4] (n, 4 width) and edge map ``ew + edge_b``
@@ -77,7 +77,7 @@ def _spatial(x, w, xv, node_b, ew, edge_b, dst, k):
             x[i, c] += _silu(xv[i, c] + node_b[c] + agg[c] * inv_k)
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _embed(a, weight, bias):
     """silu(a weight + bias): the input embeddings (Eq. 11-12), whose few input columns
     make a poor matrix product."""
@@ -94,7 +94,7 @@ def _embed(a, weight, bias):
     return out
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _fusion(qs, qd, att, att_b, inv_two_sigma2, dst, k):
     """Eq. 17-20 before the squeeze: qd_i + sum_j a_ij qs_j over stop i's k legs, a the
     softmax of -|qs_i - qs_j|^2 / (2 sigma^2) + T_ij with T_ij = ``att`` + ``att_b``."""
@@ -125,7 +125,7 @@ def _fusion(qs, qd, att, att_b, inv_two_sigma2, dst, k):
     return o
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _split_first(h, xs, xd, dst, k):
     """h (E, hidden) = silu(h + xs[src] + xd[dst]) in place: the first MLP layer over
     [w, x_src, x_dst] as one product over the legs (h) and two over the stops."""
@@ -136,7 +136,7 @@ def _split_first(h, xs, xd, dst, k):
                 h[e, c] = _silu(h[e, c] + xs[i, c] + xd[j, c])
 
 
-@nb.njit(fastmath=True, error_model="numpy", cache=True)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _bias_silu(h, bias):
     for e in range(h.shape[0]):
         for c in range(h.shape[1]):

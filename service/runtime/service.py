@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from service.config import Settings
 from service.domain.errors import DeadlineExceeded, Overloaded, ServiceError, TooLarge
 from service.domain.schemas import PlanRequest, PlanResponse
+from service.model.threads import single_threaded_kernels
 from service.planning.planner import Planner, check_estimate, check_limits, deadline_of
 from service.runtime import warmup
 from service.runtime.admission import Admission, Ticket
@@ -44,6 +45,7 @@ class Service:
 
     def __init__(self, settings: Settings):
         self.settings = settings
+        single_threaded_kernels()  # the planning pool is the parallelism
         self.metrics = Metrics()
         self.watchdog = Watchdog(settings.stall_margin_s)
         self.metrics.overdue.set_function(lambda: len(self.watchdog.overdue()))
