@@ -78,23 +78,6 @@ def _spatial(x, w, xv, node_b, ew, edge_b, dst, k):
 
 
 @nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
-def _embed(a, weight, bias):
-    """silu(a weight + bias): the input embeddings (Eq. 11-12), whose few input columns
-    make a poor matrix product."""
-    out = np.empty((a.shape[0], weight.shape[1]), np.float32)
-    for i in range(a.shape[0]):
-        for c in range(weight.shape[1]):
-            out[i, c] = bias[c]
-        for d in range(weight.shape[0]):
-            ad = a[i, d]
-            for c in range(weight.shape[1]):
-                out[i, c] += ad * weight[d, c]
-        for c in range(weight.shape[1]):
-            out[i, c] = _silu(out[i, c])
-    return out
-
-
-@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _fusion(qs, qd, att, att_b, inv_two_sigma2, dst, k):
     """Eq. 17-20 before the squeeze: qd_i + sum_j a_ij qs_j over stop i's k legs, a the
     softmax of -|qs_i - qs_j|^2 / (2 sigma^2) + T_ij with T_ij = ``att`` + ``att_b``."""
@@ -141,6 +124,15 @@ def _bias_silu(h, bias):
     for e in range(h.shape[0]):
         for c in range(h.shape[1]):
             h[e, c] = _silu(h[e, c] + bias[c])
+
+
+def _embed(a: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """silu(a weight + bias): the input embeddings (Eq. 11-12) and the fusion's squeeze. A
+    compiled loop over the few input columns took twice BLAS's product and a pass
+    (edges of 500 stops into width 16: 319 -> 155 us)."""
+    out = a @ weight
+    _bias_silu(out, bias)
+    return out
 
 
 def _fold_norm(state: dict, prefix: str, eps: float) -> tuple[np.ndarray, np.ndarray]:
