@@ -25,8 +25,8 @@ from bench.heuristics import interval
 from service.config import Settings
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
-from service.planning.planner import Planner
 from service.model.threads import single_threaded_kernels
+from service.planning.planner import Planner
 from service.runtime import warmup
 from service.store import ModelStore
 
