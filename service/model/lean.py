@@ -126,10 +126,10 @@ def _bias_silu(h, bias):
             h[e, c] = _silu(h[e, c] + bias[c])
 
 
-def _embed(a: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    """silu(a weight + bias): the input embeddings (Eq. 11-12) and the fusion's squeeze. A
-    compiled loop over the few input columns took twice BLAS's product and a pass
-    (edges of 500 stops into width 16: 319 -> 155 us)."""
+def _linear_silu(a: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """silu(a weight + bias): the input embeddings (Eq. 11-12), the fusion's squeeze and the
+    decoder's hidden layers. For the embeddings' few input columns a compiled loop had taken
+    twice BLAS's product and a pass (edges of 500 stops into width 16: 319 -> 155 us)."""
     out = a @ weight
     _bias_silu(out, bias)
     return out
@@ -196,18 +196,17 @@ class LeanNet:
         n = nodes.shape[0]
         k = edge_index.shape[1] // n
         dst = np.ascontiguousarray(edge_index[1])
-        x = _embed(nodes, *self.node_embed)
-        w = _embed(edges, *self.edge_embed)
+        x = _linear_silu(nodes, *self.node_embed)
+        w = _linear_silu(edges, *self.edge_embed)
         for node_w, node_b, edge_w, edge_b in zip(*self.layers):
             _spatial(x, w, x @ node_w, node_b, w @ edge_w, edge_b, dst, k)
         o = _fusion(x @ self.ws, dynamic @ self.wd, w @ self.att_w, self.att_b, self.inv_two_sigma2, dst, k)
-        x += _embed(o, *self.squeeze)
+        x += _linear_silu(o, *self.squeeze)
         w_h, src_h, dst_h, b_h = self.h0
         h = w @ w_h
         _split_first(h, x @ src_h + b_h, x @ dst_h, dst, k)
         for weight, bias in zip(*self.hidden):
-            h = h @ weight
-            _bias_silu(h, bias)
+            h = _linear_silu(h, weight, bias)
         z = h @ self.out[0] + self.out[1]
         return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
 

@@ -11,19 +11,17 @@ from service.runtime.service import Service
 
 
 @pytest.fixture
-def library_threads():
-    """Give BLAS and torch back the thread counts they had: other tests train with them."""
-    blas = {lib["filepath"]: lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+def two_library_threads():
+    """BLAS and torch at two threads each, and back to what they had afterwards: other
+    tests train with them."""
     torch_threads = torch.get_num_threads()
-    yield
-    for count in set(blas.values()):
-        threadpool_limits(limits=count, user_api="blas")
+    torch.set_num_threads(2)
+    with threadpool_limits(limits=2, user_api="blas"):
+        yield
     torch.set_num_threads(torch_threads)
 
 
-def test_a_service_keeps_matrix_products_on_the_planning_thread(library_threads):
-    threadpool_limits(limits=2, user_api="blas")
-    torch.set_num_threads(2)
+def test_a_service_keeps_matrix_products_on_the_planning_thread(two_library_threads):
     Service(Settings(warmup=False, workers=1))
     blas = [lib for lib in threadpool_info() if lib["user_api"] == "blas"]
     assert blas, "numpy's BLAS is not visible to threadpoolctl"
