@@ -6,7 +6,8 @@
 Every instance of the fleet families (:mod:`bench.families`, full cost model, congestion
 between routes included) is planned through the service's planner twice per budget: a
 default request with ``time_limit_ms`` = the budget and ``heuristic`` expert, then the
-same with ``heuristic`` neural (the store's default model, or ``NAHACO_MODEL_VERSION``).
+same with ``heuristic`` neural (the model fleets plan with by default: the newest promoted
+fleet model, else the route default; or ``NAHACO_MODEL_VERSION``).
 The summary gives, per budget, neural's cost over expert's minus one per instance, its
 mean with a 95% t-interval, and the instances where neural is better / worse.
 """
@@ -43,7 +44,8 @@ def collect(args: argparse.Namespace) -> Costs:
     store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
     store.reload()
     single_threaded_kernels()  # as the service runs the network
-    print(f"model {store.get(None).ref.name}/{store.get(None).ref.version}")
+    model = store.get(None, "fleet")  # a fleet model where one is promoted, else the route default
+    print(f"model {model.ref.name}/{model.ref.version} ({model.purpose})")
     planner = Planner(settings, store)
     for h in HEURISTICS:  # compile the kernels and load the model before any clock starts
         planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300,

@@ -17,6 +17,7 @@ import logging
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -33,6 +34,8 @@ log = logging.getLogger("service.store")
 
 class FeatureSpec(BaseModel):
     model_config = ConfigDict(extra="allow")
+    kind: Literal["route", "fleet"] = Field("route", description="What the model was trained for: single routes "
+                                            "(absent: route) or fleet plans, whose features add the fleet's inputs")
     version: int
     k: int = Field(ge=2)
 
@@ -95,11 +98,25 @@ class LoadedModel:
         """Exponent of this heuristic in Eq. 2: the one it was trained with."""
         return float(self.manifest.training.get("colony_beta", 1.0))
 
-    def heuristic(self, problem: Problem) -> np.ndarray:
-        """(n, n) heuristic: the network's value per candidate leg, ~0 elsewhere."""
-        f = feats.build(problem, self.manifest.features.k)
+    @property
+    def purpose(self) -> str:
+        """route or fleet: the plans it was trained for (its features' kind)."""
+        return self.manifest.features.kind
+
+    def heuristic(self, problem: Problem, capacity: np.ndarray | None = None) -> np.ndarray:
+        """(n, n) heuristic over the stops: the network's value per candidate leg, ~0
+        elsewhere. A fleet model reads the whole fleet problem and the AGVs' (K, 3)
+        ``capacity``; a route model reads the stops alone."""
+        k = self.manifest.features.k
+        stops = problem.stops()
+        if self.purpose == "fleet":
+            if capacity is None:
+                raise ValueError("a fleet model needs the AGVs' capacities")
+            f = feats.build_fleet(problem, capacity, k)
+        else:
+            f = feats.build(stops, k)
         out = self.forward(f.nodes, f.edge_index, f.edges, f.dynamic)
-        return feats.to_matrix(problem.cost, f.edge_index, out.astype(np.float64))
+        return feats.to_matrix(stops.cost, f.edge_index, out.astype(np.float64))
 
 
 def scripted_forward(module: torch.jit.ScriptModule) -> lean.Forward:
@@ -152,10 +169,9 @@ def _load_version(root: Path, folder: Path, name: str, version: int) -> LoadedMo
         raise ValueError(f"bad manifest: {exc}".splitlines()[0]) from exc
     if (manifest.name, manifest.version) != (name, version):
         raise ValueError(f"manifest says {manifest.name}/{manifest.version}, folder is {name}/{version}")
-    if manifest.features.version != feats.FEATURE_VERSION:
-        raise ValueError(
-            f"feature spec version {manifest.features.version}, this service builds {feats.FEATURE_VERSION}"
-        )
+    if manifest.features.version != feats.KINDS[manifest.features.kind]:
+        raise ValueError(f"{manifest.features.kind} feature spec version {manifest.features.version}, this service "
+                         f"builds {feats.KINDS[manifest.features.kind]}")
     data = model_path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()
     if digest != manifest.sha256:
@@ -226,34 +242,46 @@ class ModelStore:
                 "default": self.default().ref.model_dump() if self.default() else None,
             }
 
-    def default(self, exclude: int | None = None) -> LoadedModel | None:
-        """The pinned version, else the newest promoted one (other than ``exclude``): a
-        version that validated worse than the default it was measured against never
-        becomes it by being newer."""
-        models = self._models
+    def default(self, exclude: int | None = None, purpose: str = "route") -> LoadedModel | None:
+        """The model that plans ``purpose`` (route or fleet) by default: the pinned version
+        where it is of that purpose, else the newest promoted one of it (other than
+        ``exclude``): a version that validated worse than the default it was measured
+        against never becomes it by being newer. Fleets without a fleet model of their own
+        plan with the route default, as they did before fleet models existed."""
+        models = self.models_of_name()
         if self.pinned is not None:
-            return models.get((self.name, self.pinned))
-        versions = [v for (n, v), m in models.items() if n == self.name and m.manifest.promoted and v != exclude]
-        return models[(self.name, max(versions))] if versions else None
+            pinned = models.get(self.pinned)
+            if pinned is None or pinned.purpose == purpose:
+                return pinned
+        versions = [v for v, m in models.items() if m.purpose == purpose and m.manifest.promoted and v != exclude]
+        if versions:
+            return models[max(versions)]
+        return self.default(exclude, "route") if purpose == "fleet" else None
+
+    def models_of_name(self) -> dict[int, LoadedModel]:
+        return {v: m for (n, v), m in self._models.items() if n == self.name}
 
     def why(self, model: LoadedModel) -> str:
-        """Why a version is, or is not, the default (GET /v1/models)."""
-        default, p = self.default(), model.manifest.promotion
+        """Why a version is, or is not, the default of its purpose (GET /v1/models)."""
+        default, p = self.default(purpose=model.purpose), model.manifest.promotion
         if model is default:
             return (f"pinned by NAHACO_MODEL_VERSION={self.pinned}" if self.pinned is not None
-                    else "the newest promoted version")
+                    and model.ref.version == self.pinned else f"the newest promoted {model.purpose} version")
         if model.manifest.promoted:
-            return "promoted, but not the newest promoted version" if self.pinned is None else "not the pinned version"
+            return (f"promoted, but not the newest promoted {model.purpose} version" if self.pinned is None
+                    else "not the pinned version")
         base = p.baseline if p is not None else None
         if p is not None and p.val_gap_vs_expert is not None and base is not None and base.val_gap_vs_expert is not None:
             return (f"not promoted: validated {p.val_gap_vs_expert:+.2%} vs expert against version {base.version}'s "
                     f"{base.val_gap_vs_expert:+.2%} on the same held-out set")
         return "not promoted"
 
-    def get(self, version: int | None) -> LoadedModel:
-        """The model a request plans with (``version`` None: the default)."""
+    def get(self, version: int | None, purpose: str = "route") -> LoadedModel:
+        """The model a request of ``purpose`` (route or fleet) plans with (``version``
+        None: that purpose's default). A fleet model cannot plan a single route: its
+        features are the fleet's."""
         if version is None:
-            model = self.default()
+            model = self.default(purpose=purpose)
             if model is None:
                 raise ModelUnavailable(
                     "no_model", f"no model is loaded ({self.empty_reason()}): use heuristic 'expert'",
@@ -266,6 +294,11 @@ class ModelStore:
             raise InvalidRequest(
                 "unknown_model_version", f"model {self.name!r} has no version {version} (has {have})",
                 "solver.model_version",
+            )
+        if model.purpose == "fleet" and purpose != "fleet":
+            raise InvalidRequest(
+                "model_purpose", f"model {self.name}/{version} was trained for fleet plans and reads the AGVs: "
+                "a request without agvs plans with a route model", "solver.model_version",
             )
         return model
 
@@ -287,13 +320,14 @@ class ModelStore:
     def listing(self) -> list[dict]:
         """Each model with its versions, which one is default, and what was refused."""
         models = dict(self._models)
-        default = self.default()
+        defaults = {p: self.default(purpose=p) for p in feats.KINDS}
         names = sorted({n for n, _ in models} | {self.name})
         out = []
         for name in names:
             versions = [
                 {"version": v, "state": "loaded", "sha256": m.ref.sha256, "created": m.manifest.created,
-                 "default": default is not None and m is default, "promoted": m.manifest.promoted,
+                 "purpose": m.purpose, "default": defaults["route"] is m,
+                 "default_for": [p for p, d in defaults.items() if d is m], "promoted": m.manifest.promoted,
                  "why": self.why(m), "runtime": m.runtime}
                 for (n, v), m in sorted(models.items()) if n == name
             ]

@@ -11,15 +11,17 @@ from service.model.network import NahacoNet
 from service.model.train import TrainConfig, export
 
 
-def tiny_net(seed: int = 0) -> NahacoNet:
+def tiny_net(seed: int = 0, purpose: str = "route") -> NahacoNet:
     torch.manual_seed(seed)
-    return NahacoNet(len(feats.NODE_FEATURES), len(feats.EDGE_FEATURES), len(feats.DYNAMIC_FEATURES),
+    nodes = feats.FLEET_NODE_FEATURES if purpose == "fleet" else feats.NODE_FEATURES
+    return NahacoNet(len(nodes), len(feats.EDGE_FEATURES), len(feats.DYNAMIC_FEATURES),
                      width=8, layers=2, att=4, hidden=8)
 
 
-def add_version(store: Path, version: int, name: str = "nahaco", seed: int = 0) -> Path:
-    """Export a tiny model as ``store/name/version``."""
-    cfg = TrainConfig(width=8, layers=2, k=8, version=version, name=name)
-    return export(tiny_net(seed), cfg, {"val_gap_vs_expert": -0.01 * version}, store)
+def add_version(store: Path, version: int, name: str = "nahaco", seed: int = 0, purpose: str = "route",
+                promoted: dict | None = None) -> Path:
+    """Export a tiny model (of ``purpose`` route or fleet) as ``store/name/version``."""
+    cfg = TrainConfig(width=8, layers=2, k=8, version=version, name=name, purpose=purpose)
+    return export(tiny_net(seed, purpose), cfg, {"val_gap_vs_expert": -0.01 * version}, store, promoted)
 
 

@@ -226,7 +226,7 @@ def test_a_version_that_was_not_promoted_never_serves_by_default(tmp_path):
     assert store.default().ref.version == 1
     (listing,) = store.listing()
     v1, v2 = listing["versions"]
-    assert (v1["default"], v1["promoted"], v1["why"]) == (True, True, "the newest promoted version")
+    assert (v1["default"], v1["promoted"], v1["why"]) == (True, True, "the newest promoted route version")
     assert not v2["default"] and not v2["promoted"]
     assert v2["why"] == "not promoted: validated +4.50% vs expert against version 1's -1.00% on the same held-out set"
     pinned = ModelStore(tmp_path, pinned=2)

@@ -8,7 +8,7 @@ the cargo permutes the rows and edges, nothing else.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba as nb
 import numpy as np
@@ -17,9 +17,15 @@ from service.aco.colony import candidate_lists
 from service.domain.problem import Problem
 
 FEATURE_VERSION = 1
+# A fleet model reads the route features and, per stop, what a fleet plan needs beyond them
+# (the kind "fleet" of a manifest's feature spec, versioned on its own).
+FLEET_FEATURE_VERSION = 1
 NODE_FEATURES = ("x", "y", "z", "size", "weight", "log_special", "is_depot")
 EDGE_FEATURES = ("distance", "congestion", "handling", "cost", "rel_expert_h")
 DYNAMIC_FEATURES = ("leg_congestion_share_mean", "leg_congestion_share_max", "leg_congestion_mean")
+FLEET_NODE_FEATURES = NODE_FEATURES + (
+    "weight_share", "size_share", "item_share", "lift_distance", "local_traffic", "start_cost", "fleet_load")
+KINDS = {"route": FEATURE_VERSION, "fleet": FLEET_FEATURE_VERSION}
 
 
 @dataclass(frozen=True)
@@ -32,16 +38,19 @@ class Features:
     dynamic: np.ndarray  # (n, len(DYNAMIC_FEATURES))
 
 
-def spec(k: int) -> dict:
-    """The feature spec recorded in a model's manifest."""
+def spec(k: int, kind: str = "route") -> dict:
+    """The feature spec recorded in a model's manifest (``kind`` route or fleet)."""
+    fleet = kind == "fleet"
     return {
-        "version": FEATURE_VERSION,
+        "kind": kind,
+        "version": KINDS[kind],
         "k": k,
-        "node": list(NODE_FEATURES),
+        "node": list(FLEET_NODE_FEATURES if fleet else NODE_FEATURES),
         "edge": list(EDGE_FEATURES),
         "dynamic": list(DYNAMIC_FEATURES),
         "normalisation": "positions by instance extent; costs by mean candidate-leg cost; "
-        "size and weight by their means",
+        "size and weight by their means" + ("; demands by the AGVs' mean capacity per dimension; "
+                                            "start costs by their mean" if fleet else ""),
     }
 
 
@@ -114,6 +123,58 @@ def build(problem: Problem, k: int) -> Features:
         edges=edges,
         dynamic=dynamic,
     )
+
+
+def fleet_nodes(problem: Problem, capacity: np.ndarray) -> np.ndarray:
+    """(n, 7) FLEET_NODE_FEATURES beyond the route ones, per stop of a fleet problem
+    (``capacity``: (K, 3) weight, size, items per AGV, inf where unlimited):
+
+    - each cargo's weight, size and item over the AGVs' mean capacity in that dimension
+      (0 where no AGV has a limit in it): how much of a route it fills;
+    - the horizontal distance to the nearest lift (an arc between levels), by the extent;
+    - the background traffic over capacity on the arcs leaving its node (Eq. 10's load);
+    - the cheapest leg from any AGV's start to it, by the mean of those;
+    - the wave's demand over the fleet's capacity in its tightest dimension (every row).
+
+    Without a warehouse graph the lift and traffic columns are 0."""
+    n = problem.n
+    t = problem.cargo_tensor
+    demand = np.column_stack([t[:, 4], t[:, 3], np.r_[0.0, np.ones(n - 1)]])
+    out = np.zeros((n, 7))
+    load = 0.0
+    for d in range(3):
+        cap = capacity[:, d]
+        finite = cap[np.isfinite(cap)]
+        if finite.size:
+            out[:, d] = demand[:, d] / finite.mean()
+        if np.isfinite(cap).all():
+            load = max(load, demand[:, d].sum() / cap.sum())
+    out[:, 6] = load
+    g, nodes = problem.graph, problem.stop_nodes
+    if g is not None and nodes is not None:
+        xyz = t[:, :3] - t[:, :3].min(axis=0)
+        extent = float(xyz.max()) or 1.0
+        src, dst = g.arc_src, g.weight.indices
+        between = g.xyz[src, 2] != g.xyz[dst, 2]
+        lifts = np.unique(np.concatenate([src[between], dst[between]]))
+        if lifts.size:
+            gap = t[:, None, :2] - g.xyz[None, lifts, :2]
+            out[:, 3] = np.sqrt((gap ** 2).sum(-1)).min(axis=1) / extent
+        ratio = g.edge_traffic[g.arc_edge] / g.edge_capacity[g.arc_edge]
+        per_node = np.bincount(src, weights=ratio, minlength=g.n_nodes) / np.maximum(
+            np.bincount(src, minlength=g.n_nodes), 1)
+        out[:, 4] = per_node[nodes[:n]]
+    if problem.agv_start is not None:
+        start = problem.cost[problem.agv_start][:, :n].min(axis=0)
+        out[:, 5] = _by_mean(np.where(np.isfinite(start), start, 0.0))
+    return out
+
+
+def build_fleet(problem: Problem, capacity: np.ndarray, k: int) -> Features:
+    """Features of a fleet problem's stops: the route features, nodes widened by
+    :func:`fleet_nodes`."""
+    f = build(problem.stops(), k)
+    return replace(f, nodes=np.hstack([f.nodes, fleet_nodes(problem, capacity)]).astype(np.float32))
 
 
 OFF_CANDIDATE = 1e-4  # heuristic scale of legs outside the candidate graph

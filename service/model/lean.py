@@ -188,6 +188,8 @@ class LeanNet:
         self.hidden = (_f32(np.stack(hidden_w)) if hidden_w else np.zeros((0, hid, hid), np.float32),
                        _f32(np.stack(hidden_b)) if hidden_b else np.zeros((0, hid), np.float32))
         self.out = (_f32(st["out.weight"][0]), np.float32(st["out.bias"][0]))
+        # Its inputs' widths: node, edge and dynamic features (a fleet model reads more per stop).
+        self.widths = (self.node_embed[0].shape[0], self.edge_embed[0].shape[0], self.wd.shape[0])
 
     def __call__(self, nodes: np.ndarray, edge_index: np.ndarray, edges: np.ndarray,
                  dynamic: np.ndarray) -> np.ndarray:
@@ -218,18 +220,23 @@ AGREEMENT = 1e-4  # largest difference from TorchScript, per leg, for the lean r
 UNKNOWN_NETWORK = (KeyError, IndexError, ValueError, nb.core.errors.NumbaError)
 
 
-def probe(k: int, n: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Inputs in the features' layout (n stops, k legs each) to compare two runtimes on."""
+_ROUTE_WIDTHS = (len(NODE_FEATURES), len(EDGE_FEATURES), len(DYNAMIC_FEATURES))
+
+
+def probe(k: int, n: int = 40, seed: int = 0, widths: tuple[int, int, int] = _ROUTE_WIDTHS,
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inputs in the features' layout (n stops, k legs each; ``widths`` node, edge and
+    dynamic features) to compare two runtimes on."""
     rng = np.random.default_rng(seed)
     k = min(k, n - 1)
     dst = np.array([rng.choice(np.delete(np.arange(n), i), k, replace=False) for i in range(n)]).reshape(-1)
     edge_index = np.stack([np.repeat(np.arange(n), k), dst]).astype(np.int64)
-    return (rng.random((n, len(NODE_FEATURES)), np.float32), edge_index,
-            rng.random((n * k, len(EDGE_FEATURES)), np.float32) * 2,
-            rng.random((n, len(DYNAMIC_FEATURES)), np.float32))
+    node_in, edge_in, dyn_in = widths
+    return (rng.random((n, node_in), np.float32), edge_index, rng.random((n * k, edge_in), np.float32) * 2,
+            rng.random((n, dyn_in), np.float32))
 
 
-def disagreement(net: Forward, reference: Forward, k: int) -> float:
+def disagreement(net: LeanNet, reference: Forward, k: int) -> float:
     """The largest difference between two runtimes' outputs on :func:`probe` inputs."""
-    inputs = probe(k)
+    inputs = probe(k, widths=net.widths)
     return float(np.abs(net(*inputs).astype(np.float64) - reference(*inputs)).max())

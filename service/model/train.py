@@ -74,6 +74,8 @@ class TrainConfig:
     teacher: int = 0  # a store version to distil (its log-heuristic per leg) instead of the loss
     promotion_instances: int = 24  # held-out instances the promotion decision is measured on
     judge: int = 0  # train nothing: measure this store version for promotion and record it
+    purpose: str = "route"  # route, or fleet (service.model.fleet_train)
+    start_from: int = 0  # a store version whose weights to start from (a route model's, for a fleet one)
 
 
 @dataclass
@@ -323,7 +325,7 @@ def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promo
         "version": cfg.version,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "sha256": sha256_of(path),
-        "features": feats.spec(cfg.k),
+        "features": feats.spec(cfg.k, cfg.purpose),
         "network": {"width": cfg.width, "layers": cfg.layers, "parameters": sum(p.numel() for p in model.parameters())},
         "training": {**asdict(cfg), "colony_beta": cfg.beta},
         "metrics": metrics,
@@ -336,6 +338,13 @@ def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promo
 
 def train(cfg: TrainConfig) -> dict:
     """Train; returns the metrics of the best checkpoint (and exports it if asked)."""
+    if cfg.purpose == "fleet":
+        from service.model import fleet_train
+
+        store = _store_path(cfg)
+        start = _loaded_store(store, cfg).get(cfg.start_from).module.state_dict() if cfg.start_from else None
+        return fleet_train.train_fleet(cfg, store, lambda samples, expert: fleet_train.default_gap(
+            _loaded_store(store, cfg), samples, expert), start)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -443,6 +452,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.loss not in LOSSES:
         ap.error(f"--loss must be one of {sorted(LOSSES)}")
+    if args.purpose not in feats.KINDS:
+        ap.error(f"--purpose must be one of {sorted(feats.KINDS)}")
+    if args.purpose == "fleet" and (args.teacher or args.judge):
+        ap.error("--teacher and --judge train and judge route models")
     cfg = TrainConfig(**vars(args))
     print(json.dumps(judge(cfg) if cfg.judge else train(cfg), indent=2))
     return 0

@@ -58,6 +58,13 @@ def interaction_weights(problem: Problem, request: PlanRequest) -> np.ndarray | 
     return w if w.max() > 0 else None
 
 
+def capacities(request: PlanRequest) -> np.ndarray:
+    """(K, 3) each AGV's weight, size and items capacity, inf where it has none."""
+    assert request.agvs is not None
+    return np.array([[np.inf if v is None else v for v in (a.capacity.weight, a.capacity.size, a.capacity.items)]
+                     for a in request.agvs], dtype=np.float64)
+
+
 def fleet_data(problem: Problem, request: PlanRequest,
                moving: Underway | None = None) -> tuple[FleetData, list[Unassigned]]:
     """The solver's problem over all places on the static leg costs, and the cargo no AGV
@@ -66,8 +73,7 @@ def fleet_data(problem: Problem, request: PlanRequest,
     those cargo are not planned."""
     assert request.agvs is not None and problem.agv_start is not None and problem.agv_end is not None
     agvs, n, p = request.agvs, problem.n, problem.n_places
-    cap = np.array([[np.inf if v is None else v for v in (a.capacity.weight, a.capacity.size, a.capacity.items)]
-                    for a in agvs], dtype=np.float64)
+    cap = capacities(request)
     max_distance = np.array([np.inf if a.max_distance is None else a.max_distance for a in agvs])
     demand = np.zeros((p, 3))
     demand[1:n, 0] = [c.weight for c in request.cargo]

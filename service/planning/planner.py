@@ -120,15 +120,18 @@ class NeuralHeuristic(Protocol):
 
     ref: ModelRef
     beta: float  # exponent of the heuristic in Eq. 2
+    purpose: str  # route or fleet: what it was trained for
 
-    def heuristic(self, problem: Problem) -> np.ndarray:
-        """(n, n) heuristic over the stops; legs off the candidate graph near zero."""
+    def heuristic(self, problem: Problem, capacity: np.ndarray | None = None) -> np.ndarray:
+        """(n, n) heuristic over the stops; legs off the candidate graph near zero. A fleet
+        model reads the whole problem and the AGVs' (K, 3) capacities."""
         ...
 
 
 class ModelSource(Protocol):
-    def get(self, version: int | None) -> NeuralHeuristic:
-        """The model to plan with; raises InvalidRequest for an unknown version."""
+    def get(self, version: int | None, purpose: str = "route") -> NeuralHeuristic:
+        """The model a request of ``purpose`` plans with; raises InvalidRequest for an
+        unknown version or one of another purpose."""
         ...
 
 
@@ -201,7 +204,8 @@ class Planner:
         problem = build_problem(request, single_route=single)
         eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
-            stops = model.heuristic(problem.stops())
+            stops = (model.heuristic(problem, fleet.capacities(request)) if model.purpose == "fleet"
+                     else model.heuristic(problem.stops()))
             if problem.cost.shape[0] == problem.n:
                 eta = stops
             else:
@@ -435,7 +439,7 @@ class Planner:
             return None, None
         if self.models is not None:
             try:
-                return self.models.get(opts.model_version), None
+                return self.models.get(opts.model_version, "fleet" if request.agvs is not None else "route"), None
             except ModelUnavailable:
                 if opts.heuristic == "neural":
                     raise
