@@ -12,10 +12,11 @@ capacity, closing when none does), prices every plan with the request's whole co
 sum_e w_e (F_e^2 - sum_r f_re^2), legs on their shortest paths) and follows the signed
 CARL loss (:func:`service.model.carl.carl_loss`).
 
-Checkpoints are chosen, and versions promoted, by what the network is for: the cheapest of
-``VAL_ANTS`` sampled plans per instance, against the same with Eq. 7 (beta 2), and against
-the model fleets plan with by default before this one (the route default, or an older
-fleet model). Training instances are the fleet benchmark's warehouse families
+Checkpoints are chosen by what the network is trained for: the cheapest of ``VAL_ANTS``
+sampled plans per instance, against the same with Eq. 7 (beta 2). A version is promoted by
+what fleets are served (:func:`judge_fleet`): held-out instances planned through the
+planner at a time limit, against Eq. 7 and against the model fleets plan with by default
+before it (the route default, or an older fleet model). Training instances are the fleet benchmark's warehouse families
 (:mod:`bench.families`) at seeds neither tuned nor reported on, so this runs from the
 repository root.
 """
@@ -40,18 +41,24 @@ from service.domain.schemas import PlanRequest
 from service.model import features as feats
 from service.model.carl import carl_loss
 from service.model.network import NahacoNet
-from service.model.train import _plot, _write_csv, export, promotion
+from service.model.train import _plot, _write_csv, export, promotion, record_promotion
 from service.planning.fleet import capacities, leg_paths
 
 log = logging.getLogger("service.train")
 
 TRAIN_SEEDS = range(1000, 2000)  # of the families: tuning uses 1-3, the benches report 101-106
 VALIDATION_SEEDS = (2001, 2002, 2003)
-PROMOTION_SEEDS = (3001, 3002, 3003)
+PROMOTION_SEEDS = (3001, 3002, 3003, 3004, 3005)
+# Promotion plans every held-out instance through the planner at this limit: a cheaper
+# start for the colony's ants is not a cheaper plan (v4's sampled plans were 17% below
+# Eq. 7's and its 1 s plans 0.3% above, bench/RESULTS.md), so a fleet model is promoted on
+# what fleets are served, not on what it was trained for.
+PROMOTION_MS = 1000
 VAL_ANTS = 16
 CANDIDATES = FleetParams.candidates
 EXPERT_BETA = 2.0
 _EPS = 1e-9
+FLEET_AXES = ("sampled plan cost / Eq. 7's best of 4", f"validation: best of {VAL_ANTS} sampled plans vs Eq. 7 (%)")
 
 
 @dataclass
@@ -112,13 +119,6 @@ def network_rows(model: torch.nn.Module, s: FleetSample) -> torch.Tensor:
     eta[s.edge_index[0], s.edge_index[1]] = out
     n = eta.shape[0]
     return torch.cat([torch.log(eta), s.log_expert[n:]], dim=0)
-
-
-def route_rows(eta: np.ndarray, s: FleetSample) -> torch.Tensor:
-    """(P, n) log rows of a stops heuristic made elsewhere (a route model's, as fleets plan
-    with it), Eq. 7 from the terminals."""
-    n = eta.shape[0]
-    return torch.cat([torch.from_numpy(np.log(np.maximum(eta, 1e-300))).float(), s.log_expert[n:]], dim=0)
 
 
 Plan = list[tuple[int, list[int]]]  # (vehicle, its stops in order) per route that drives
@@ -269,24 +269,50 @@ def architecture(state: dict[str, torch.Tensor]) -> dict[str, int]:
             "mlp_layers": count("hidden.", ".weight") + 1}
 
 
-def default_gap(models, samples: list[FleetSample], expert: list[float]) -> tuple[int | None, float | None]:
-    """The version fleets plan with by default in a loaded store (a fleet model, else the
-    route default) and its :func:`construction_gap` on ``samples``."""
-    model = models.default(purpose="fleet")
-    if model is None:
-        return None, None
-    if model.purpose == "fleet":
-        return model.ref.version, construction_gap(model.module, samples, expert, model.beta)
-    gaps = [best_of(route_rows(model.heuristic(s.problem.stops()), s), s, model.beta, seed=1) / e - 1.0
-            for s, e in zip(samples, expert)]
-    return model.ref.version, float(np.mean(gaps))
+def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> dict:
+    """Whether fleet model ``version`` of ``store`` may plan fleets by default: the held-out
+    fleet instances (the families at PROMOTION_SEEDS) planned through the planner at
+    PROMOTION_MS with Eq. 7, with it, and with the model fleets plan with by default among
+    the other versions; each gap is the mean of cost / Eq. 7's - 1 (total cost)."""
+    from service.config import Settings
+    from service.model.threads import single_threaded_kernels
+    from service.planning.planner import Planner
+    from service.store import ModelStore
+
+    models = ModelStore(store, name)
+    models.reload()
+    candidate = models.get(version, "fleet")
+    base = models.default(exclude=version, purpose="fleet")
+    single_threaded_kernels()  # as the service plans
+    planner = Planner(Settings(model_store=store, model_name=name, warmup=False), models)
+    versions = {"candidate": candidate.ref.version} | ({"baseline": base.ref.version} if base is not None else {})
+
+    def plan(request: PlanRequest, model_version: int | None) -> float:
+        solver = {"time_limit_ms": PROMOTION_MS, "seed": 1, "heuristic": "expert" if model_version is None
+                  else "neural", "model_version": model_version}
+        return planner.plan(request.model_copy(update={"solver": request.solver.model_copy(update=solver)})
+                            ).totals.cost
+
+    requests = family_pool(list(PROMOTION_SEEDS))
+    plan(requests[0], None)  # compile before any clock starts
+    gaps: dict[str, list[float]] = {key: [] for key in versions}
+    for request in requests:
+        expert = plan(request, None)
+        for key, v in versions.items():
+            gaps[key].append(plan(request, v) / expert - 1.0)
+    decision = promotion(float(np.mean(gaps["candidate"])), base.ref.version if base is not None else None,
+                         float(np.mean(gaps["baseline"])) if base is not None else None, forced)
+    decision["protocol"] = (f"{len(requests)} held-out fleet instances (the families at seeds "
+                            f"{list(PROMOTION_SEEDS)}) planned through the planner at {PROMOTION_MS} ms, solver "
+                            "seed 1, with Eq. 7, this version and the fleets' default among the others: mean total "
+                            "cost over Eq. 7's - 1")
+    return decision
 
 
-def train_fleet(cfg, store: Path, baseline_gap, start: dict | None = None) -> dict:
+def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
     """Train a fleet model with ``cfg`` (:class:`service.model.train.TrainConfig`), from
     the route weights ``start`` if given; returns the best checkpoint's metrics, the model
-    in ``run_dir/best.pt``. ``baseline_gap`` measures the current fleet default on a list
-    of samples (promotion)."""
+    in ``run_dir/best.pt``, exported and judged (:func:`judge_fleet`) if asked."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -346,7 +372,7 @@ def train_fleet(cfg, store: Path, baseline_gap, start: dict | None = None) -> di
     bar.close()
     _write_csv(run / "train.csv", train_rows)
     _write_csv(run / "val.csv", val_rows)
-    _plot(run, train_rows, val_rows)
+    _plot(run, train_rows, val_rows, FLEET_AXES)
 
     model.load_state_dict(torch.load(run / "best.pt"))
     metrics = {
@@ -359,14 +385,10 @@ def train_fleet(cfg, store: Path, baseline_gap, start: dict | None = None) -> di
                         f"(beta {EXPERT_BETA:g}); fleet families at seeds {list(VALIDATION_SEEDS)}",
     }
     if cfg.export:
-        promo = [to_fleet_sample(r, cfg.k) for r in family_pool(list(PROMOTION_SEEDS))]
-        promo_expert = expert_costs(promo)
-        gap = construction_gap(model, promo, promo_expert, cfg.beta)
-        base_version, base_gap = baseline_gap(promo, promo_expert)
-        decision = promotion(gap, base_version, base_gap, cfg.promote)
-        decision["protocol"] = (f"{len(promo)} held-out fleet instances no checkpoint was chosen on (the families "
-                                f"at seeds {list(PROMOTION_SEEDS)}); " + metrics["val_protocol"].split(";")[0])
-        folder = export(model, cfg, metrics, store, decision)
+        # Not promoted until judged: a run cut short between the two leaves it unserved.
+        folder = export(model, cfg, metrics, store, {"promoted": False})
+        decision = judge_fleet(store, cfg.name, cfg.version, cfg.promote)
+        record_promotion(store, cfg.name, cfg.version, decision)
         metrics["promotion"] = decision
         log.info("exported %s (%s)", folder, "promoted" if decision["promoted"] else "not promoted")
     (run / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -211,7 +211,10 @@ def validate(model: NahacoNet, problems: list[Problem], expert: list[float], cfg
     return float(np.mean(ratios))
 
 
-def _plot(run: Path, train_rows: list[dict], val_rows: list[dict]) -> None:
+ROUTE_AXES = ("sampled tour cost / greedy", "validation: colony cost vs expert (%)")
+
+
+def _plot(run: Path, train_rows: list[dict], val_rows: list[dict], axes: tuple[str, str] = ROUTE_AXES) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -232,11 +235,11 @@ def _plot(run: Path, train_rows: list[dict], val_rows: list[dict]) -> None:
     a2 = a.twinx()
     a2.plot(steps, ratio, lw=0.3, alpha=0.3, color="tab:orange")
     a2.plot(steps, smooth(ratio), lw=1.2, color="tab:orange")
-    a2.set_ylabel("sampled tour cost / greedy", color="tab:orange")
+    a2.set_ylabel(axes[0], color="tab:orange")
     b.plot([r["step"] for r in val_rows], [100 * r["val_gap_vs_expert"] for r in val_rows], marker="o")
     b.axhline(0, color="grey", lw=0.5)
     b.set_xlabel("step")
-    b.set_ylabel("validation: colony cost vs expert (%)")
+    b.set_ylabel(axes[1])
     fig.suptitle(f"NAHACO training ({run.name})", fontsize=10)
     fig.tight_layout()
     fig.savefig(run / "curves.png", dpi=110)
@@ -300,16 +303,26 @@ def measure_promotion(model: torch.nn.Module, cfg: TrainConfig, store: Path, exc
 
 
 def judge(cfg: TrainConfig) -> dict:
-    """Measure store version ``cfg.judge`` for promotion against the default among the
-    other versions, and record the decision in its manifest (``--promote`` forces it)."""
+    """Measure store version ``cfg.judge`` for promotion against the default of its purpose
+    among the other versions, and record the decision in its manifest (``--promote``
+    forces it)."""
     store = _store_path(cfg)
-    candidate = _loaded_store(store, cfg).get(cfg.judge)
-    decision = measure_promotion(candidate.module, _config_for(cfg, candidate), store, exclude=cfg.judge)
-    path = store / cfg.name / str(cfg.judge) / "manifest.json"
+    candidate = _loaded_store(store, cfg).get(cfg.judge, "fleet")
+    if candidate.purpose == "fleet":
+        from service.model.fleet_train import judge_fleet
+
+        decision = judge_fleet(store, cfg.name, cfg.judge, cfg.promote)
+    else:
+        decision = measure_promotion(candidate.module, _config_for(cfg, candidate), store, exclude=cfg.judge)
+    record_promotion(store, cfg.name, cfg.judge, decision)
+    return decision
+
+
+def record_promotion(store: Path, name: str, version: int, decision: dict) -> None:
+    path = store / name / str(version) / "manifest.json"
     manifest = json.loads(path.read_text())
     manifest["promotion"] = decision
     path.write_text(json.dumps(manifest, indent=2) + "\n")
-    return decision
 
 
 def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promoted: dict | None = None) -> Path:
@@ -343,8 +356,7 @@ def train(cfg: TrainConfig) -> dict:
 
         store = _store_path(cfg)
         start = _loaded_store(store, cfg).get(cfg.start_from).module.state_dict() if cfg.start_from else None
-        return fleet_train.train_fleet(cfg, store, lambda samples, expert: fleet_train.default_gap(
-            _loaded_store(store, cfg), samples, expert), start)
+        return fleet_train.train_fleet(cfg, store, start)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -454,8 +466,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--loss must be one of {sorted(LOSSES)}")
     if args.purpose not in feats.KINDS:
         ap.error(f"--purpose must be one of {sorted(feats.KINDS)}")
-    if args.purpose == "fleet" and (args.teacher or args.judge):
-        ap.error("--teacher and --judge train and judge route models")
+    if args.purpose == "fleet" and args.teacher:
+        ap.error("--teacher distils route models")
     cfg = TrainConfig(**vars(args))
     print(json.dumps(judge(cfg) if cfg.judge else train(cfg), indent=2))
     return 0

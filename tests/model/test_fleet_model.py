@@ -15,7 +15,7 @@ from service.instances import fleet_request
 from service.model import features as feats
 from service.model import fleet_train as ft
 from service.model.network import NahacoNet
-from service.model.train import TrainConfig, train
+from service.model.train import TrainConfig, judge, train
 from service.planning.fleet import capacities, legs_cost, route_legs
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute
@@ -101,13 +101,18 @@ def test_route_weights_widened_for_a_fleet_network_score_as_the_route_model(samp
 
 def test_a_fleet_training_run_exports_a_fleet_model_that_fleet_requests_plan_with(tmp_path, monkeypatch):
     monkeypatch.setattr(ft, "family_pool", lambda seeds: [small(s % 7, cargo=20, agvs=2) for s in seeds[:2]])
+    monkeypatch.setattr(ft, "PROMOTION_MS", 100)
     store = tmp_path / "store"
     add_version(store, 1)  # the route default fleets plan with until a fleet model is promoted
     cfg = TrainConfig(purpose="fleet", minutes=5, steps=2, pool=5, batch=2, ants=4, width=8, layers=2, k=8,
                       val_every=2, start_from=1, promote=True, run_dir=str(tmp_path / "run"), store=str(store),
                       version=2)
     metrics = train(cfg)
-    assert metrics["steps_done"] == 2 and metrics["promotion"]["baseline"]["version"] == 1
+    decision = metrics["promotion"]
+    assert metrics["steps_done"] == 2 and decision["baseline"]["version"] == 1 and decision["forced"]
+    assert "planned through the planner at 100 ms" in decision["protocol"]
+    for gap in (decision["val_gap_vs_expert"], decision["baseline"]["val_gap_vs_expert"]):
+        assert -0.5 < gap < 0.5
     assert (tmp_path / "run" / "curves.png").is_file()
 
     models = ModelStore(store)
@@ -125,6 +130,20 @@ def test_a_fleet_training_run_exports_a_fleet_model_that_fleet_requests_plan_wit
     with pytest.raises(InvalidRequest) as err:
         planner.plan(PlanRequest.model_validate(tiny_request(heuristic="neural", model_version=2)))
     assert (err.value.code, err.value.field) == ("model_purpose", "solver.model_version")
+
+
+def test_judging_a_fleet_model_plans_the_held_out_fleets_and_records_the_decision(tmp_path, monkeypatch):
+    monkeypatch.setattr(ft, "family_pool", lambda seeds: [small(s % 7, cargo=20, agvs=2) for s in seeds[:2]])
+    monkeypatch.setattr(ft, "PROMOTION_MS", 100)
+    add_version(tmp_path, 1)
+    add_version(tmp_path, 2, purpose="fleet", promoted={"promoted": False})
+    decision = judge(TrainConfig(judge=2, store=str(tmp_path)))
+    assert decision["baseline"]["version"] == 1 and "2 held-out fleet instances" in decision["protocol"]
+    assert decision["promoted"] == (decision["val_gap_vs_expert"] <= decision["baseline"]["val_gap_vs_expert"])
+    store = ModelStore(tmp_path)
+    store.reload()
+    assert store.manifest("nahaco", 2).promotion.promoted == decision["promoted"]
+    assert store.default(purpose="fleet").ref.version == (2 if decision["promoted"] else 1)
 
 
 def test_fleets_plan_with_the_route_default_until_a_fleet_model_is_promoted(tmp_path):

@@ -51,3 +51,29 @@ def test_neural_plans_are_valid(client, body):
     out = r.json()
     check_plan(body, out)
     assert out["model"]["name"] == "nahaco" and out["solver"]["heuristic"] == "neural"
+
+
+def _fleet_version() -> int:
+    store = ModelStore(SHIPPED)
+    store.reload()
+    return max(v for v, m in store.models_of_name().items() if m.purpose == "fleet")
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        fleet_request(50, 4, seed=81, levels=3, aisles=6, slots=12, solver={"time_limit_ms": 600, "seed": 4}),
+        {**fleet_request(40, 3, seed=82, levels=2, aisles=6, slots=10, solver={"iterations": 3}),
+         "agvs": [{"id": "far", "start": 7, "end": 9, "capacity": {"items": 20}}, {"id": "near"}]},
+    ],
+    ids=["fleet50", "fleet-with-terminals"],
+)
+def test_the_shipped_fleet_model_plans_valid_fleets(client, body):
+    """Asked for by version (it is not promoted: bench/RESULTS.md), it reads the AGVs."""
+    version = _fleet_version()
+    body = {**body, "solver": {**body["solver"], "heuristic": "neural", "model_version": version}}
+    r = client.post("/v1/plans", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    check_plan(body, out)
+    assert out["model"]["version"] == version
