@@ -78,7 +78,6 @@ class FleetSample:
     end: np.ndarray  # (K,)
     cost: np.ndarray  # (P, P) Eq. 9 leg costs
     paths: tuple | None  # (pred, tail, chain, nodes, w) of the induced congestion; None: none
-    target: torch.Tensor | None = None  # (E,) 1 on the candidate legs a long plan drives (--loss arcs)
 
 
 def family_pool(seeds: list[int]) -> list[PlanRequest]:
@@ -110,32 +109,6 @@ def to_fleet_sample(request: PlanRequest, k: int) -> FleetSample:
         cost=np.ascontiguousarray(problem.cost, dtype=np.float64),
         paths=None if lp is None else (lp.pred, lp.tail, lp.chain, lp.nodes, lp.w),
     )
-
-
-def plan_arcs(request: PlanRequest, problem: Problem, ms: int, seed: int = 1) -> np.ndarray:
-    """(n, n) bool: the legs between stops that a plan of ``request`` with Eq. 7 at ``ms``
-    drives (to and from the depot where an AGV starts or ends there)."""
-    from service.config import Settings
-    from service.planning.planner import Planner
-
-    solver = request.solver.model_copy(update={"time_limit_ms": ms, "seed": seed, "heuristic": "expert"})
-    plan = Planner(Settings(warmup=False)).plan(request.model_copy(update={"solver": solver}))
-    index = {cid: i for i, cid in enumerate(problem.stop_ids)}
-    vehicle = {a.id: k for k, a in enumerate(request.agvs or [])}
-    n = problem.n
-    arcs = np.zeros((n, n), bool)
-    for route in plan.routes:
-        k = vehicle[route.agv]
-        places = [int(problem.agv_start[k]), *(index[c] for c in route.stops), int(problem.agv_end[k])]
-        for a, b in zip(places[:-1], places[1:]):
-            if a < n and b < n:
-                arcs[a, b] = True
-    return arcs
-
-
-def with_target(s: FleetSample, arcs: np.ndarray) -> FleetSample:
-    src, dst = s.edge_index.numpy()
-    return replace(s, target=torch.from_numpy(arcs[src, dst].astype(np.float32)))
 
 
 def network_rows(model: torch.nn.Module, s: FleetSample) -> torch.Tensor:
@@ -348,11 +321,7 @@ def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
     n_seeds = max(1, cfg.pool // 5)
     seeds = [int(x) for x in rng.choice(np.asarray(TRAIN_SEEDS), size=n_seeds, replace=False)]
     log.info("building %d fleet training instances", 5 * n_seeds)
-    requests = family_pool(seeds)
-    pool = [to_fleet_sample(r, cfg.k) for r in requests]
-    if cfg.loss == "arcs":  # the answer-given heuristic of bench/RESULTS.md, learnt
-        log.info("planning %d training instances at %d ms for their arcs", len(pool), cfg.label_ms)
-        pool = [with_target(s, plan_arcs(r, s.problem, cfg.label_ms)) for r, s in zip(requests, pool)]
+    pool = [to_fleet_sample(r, cfg.k) for r in family_pool(seeds)]
     val = [to_fleet_sample(r, cfg.k) for r in family_pool(list(VALIDATION_SEEDS))]
     val_expert = expert_costs(val)
     pool_expert = [best_of(s.log_expert, s, EXPERT_BETA, seed=1, ants=4) for s in pool]
@@ -373,7 +342,7 @@ def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
     val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
     torch.save(model.state_dict(), run / "best.pt")
     deadline = time.monotonic() + 60.0 * cfg.minutes
-    bar = tqdm(range(1, cfg.steps + 1), desc=f"train[fleet {cfg.loss}]", unit="step")
+    bar = tqdm(range(1, cfg.steps + 1), desc="train[fleet carl]", unit="step")
     for step in bar:
         if time.monotonic() > deadline:
             break
@@ -381,13 +350,6 @@ def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
         losses, ratios = [], []
         for idx in rng.choice(len(pool), size=min(cfg.batch, len(pool)), replace=False):
             s = pool[idx]
-            if s.target is not None:
-                out = model(s.nodes, s.edge_index, s.edges, s.dynamic).clamp(1e-6, 1 - 1e-6)
-                loss = torch.nn.functional.binary_cross_entropy(out, s.target) / cfg.batch
-                loss.backward()
-                losses.append(float(loss.detach()) * cfg.batch)
-                ratios.append(float("nan"))
-                continue
             plans, logp = sample_plans(network_rows(model, s), s, cfg.ants, cfg.beta, gen)
             costs = torch.tensor([plan_cost(s, p) for p in plans])
             loss = carl_loss(costs, logp) / cfg.batch
@@ -402,19 +364,12 @@ def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
             gap = construction_gap(model, val, val_expert, cfg.beta)
             val_rows.append({"step": step, "val_gap_vs_expert": gap})
             torch.save(model.state_dict(), run / f"ckpt-{step}.pt")
-            # Learning a plan's legs is not learning to sample cheap plans (the oracle's
-            # sampled plans beat Eq. 7's, its plans did so by less): --loss arcs keeps its
-            # last state, the validation only shows how its samples go.
-            if gap < best["val_gap_vs_expert"] or cfg.loss == "arcs":
+            if gap < best["val_gap_vs_expert"]:
                 best = {"val_gap_vs_expert": gap, "step": step}
                 torch.save(model.state_dict(), run / "best.pt")
             _write_csv(run / "train.csv", train_rows)
             _write_csv(run / "val.csv", val_rows)
     bar.close()
-    if cfg.loss == "arcs" and best["step"] != len(train_rows):
-        torch.save(model.state_dict(), run / "best.pt")
-        best = {"val_gap_vs_expert": construction_gap(model, val, val_expert, cfg.beta), "step": len(train_rows)}
-        val_rows.append({"step": best["step"], "val_gap_vs_expert": best["val_gap_vs_expert"]})
     _write_csv(run / "train.csv", train_rows)
     _write_csv(run / "val.csv", val_rows)
     _plot(run, train_rows, val_rows, FLEET_AXES)

@@ -76,7 +76,6 @@ class TrainConfig:
     judge: int = 0  # train nothing: measure this store version for promotion and record it
     purpose: str = "route"  # route, or fleet (service.model.fleet_train)
     start_from: int = 0  # a store version whose weights to start from (a route model's, for a fleet one)
-    label_ms: int = 5000  # --loss arcs: the time limit of the Eq. 7 plan whose legs a fleet model learns
 
 
 @dataclass
@@ -463,8 +462,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "--":
         argv = argv[1:]
     args = ap.parse_args(argv)
-    if args.loss not in LOSSES and not (args.loss == "arcs" and args.purpose == "fleet"):
-        ap.error(f"--loss must be one of {sorted(LOSSES)} (or arcs, for --purpose fleet)")
+    if args.loss not in LOSSES:
+        ap.error(f"--loss must be one of {sorted(LOSSES)}")
     if args.purpose not in feats.KINDS:
         ap.error(f"--purpose must be one of {sorted(feats.KINDS)}")
     if args.purpose == "fleet" and args.teacher:

@@ -86,23 +86,6 @@ def test_a_sampled_plan_costs_what_the_report_computes(sample):
     assert induced > 0  # narrow lifts: the routes do congest each other
 
 
-def test_a_plans_arcs_are_the_legs_it_drives_between_stops(sample):
-    arcs = ft.plan_arcs(small(), sample.problem, 200)
-    assert (arcs[:, 1:].sum(axis=0) == 1).all() and (arcs[1:, :].sum(axis=1) == 1).all()  # each stop once
-    assert arcs[0].sum() == arcs[:, 0].sum() >= 1  # routes leave the depot and come back
-    target = ft.with_target(sample, arcs).target
-    src, dst = sample.edge_index.numpy()
-    assert target.sum() > 0 and np.array_equal(target.numpy().astype(bool), arcs[src, dst])
-
-
-def test_arcs_training_learns_a_long_plans_legs_and_keeps_its_last_state(tmp_path, monkeypatch):
-    monkeypatch.setattr(ft, "family_pool", lambda seeds: [small(s % 7, cargo=20, agvs=2) for s in seeds[:2]])
-    cfg = TrainConfig(purpose="fleet", loss="arcs", label_ms=100, minutes=5, steps=3, pool=5, batch=2, width=8,
-                      layers=2, k=8, val_every=2, export=False, run_dir=str(tmp_path / "run"))
-    metrics = train(cfg)
-    assert metrics["steps_done"] == 3 == metrics["best_step"]
-
-
 def test_route_weights_widened_for_a_fleet_network_score_as_the_route_model(sample):
     route = tiny_net(3).eval()
     fleet = NahacoNet(len(feats.FLEET_NODE_FEATURES), len(feats.EDGE_FEATURES), len(feats.DYNAMIC_FEATURES),
