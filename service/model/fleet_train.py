@@ -25,14 +25,12 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numba as nb
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from service.aco.fleet import FleetParams
 from service.aco.matrix import normalised_power
@@ -41,7 +39,7 @@ from service.domain.schemas import PlanRequest
 from service.model import features as feats
 from service.model.carl import carl_loss
 from service.model.network import NahacoNet
-from service.model.train import _plot, _write_csv, export, promotion, record_promotion
+from service.model.train import TrainConfig, export, fit, promotion, record_promotion
 from service.planning.fleet import capacities, leg_paths
 
 log = logging.getLogger("service.train")
@@ -309,10 +307,10 @@ def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> d
     return decision
 
 
-def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
-    """Train a fleet model with ``cfg`` (:class:`service.model.train.TrainConfig`), from
-    the route weights ``start`` if given; returns the best checkpoint's metrics, the model
-    in ``run_dir/best.pt``, exported and judged (:func:`judge_fleet`) if asked."""
+def train_fleet(cfg: TrainConfig, store: Path, start: dict | None = None) -> dict:
+    """Train a fleet model with ``cfg``, from the route weights ``start`` if given; returns
+    the best checkpoint's metrics, the model in ``run_dir/best.pt``, exported and judged
+    (:func:`judge_fleet`) if asked."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -336,49 +334,16 @@ def train_fleet(cfg, store: Path, start: dict | None = None) -> dict:
         model.load_state_dict(widened(start, f.nodes.shape[1]))
     if cfg.init:
         model.load_state_dict(torch.load(cfg.init))
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-5)
-    train_rows, val_rows = [], []
-    best = {"val_gap_vs_expert": construction_gap(model, val, val_expert, cfg.beta), "step": 0}
-    val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
-    torch.save(model.state_dict(), run / "best.pt")
-    deadline = time.monotonic() + 60.0 * cfg.minutes
-    bar = tqdm(range(1, cfg.steps + 1), desc="train[fleet carl]", unit="step")
-    for step in bar:
-        if time.monotonic() > deadline:
-            break
-        opt.zero_grad()
-        losses, ratios = [], []
-        for idx in rng.choice(len(pool), size=min(cfg.batch, len(pool)), replace=False):
-            s = pool[idx]
-            plans, logp = sample_plans(network_rows(model, s), s, cfg.ants, cfg.beta, gen)
-            costs = torch.tensor([plan_cost(s, p) for p in plans])
-            loss = carl_loss(costs, logp) / cfg.batch
-            loss.backward()
-            losses.append(float(loss.detach()) * cfg.batch)
-            ratios.append(float(costs.mean()) / pool_expert[idx])
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        train_rows.append({"step": step, "loss": float(np.mean(losses)), "sample_cost_ratio": float(np.mean(ratios))})
-        bar.set_postfix(loss=f"{train_rows[-1]['loss']:+.4f}", val=f"{100 * best['val_gap_vs_expert']:+.2f}%")
-        if step % cfg.val_every == 0:
-            gap = construction_gap(model, val, val_expert, cfg.beta)
-            val_rows.append({"step": step, "val_gap_vs_expert": gap})
-            torch.save(model.state_dict(), run / f"ckpt-{step}.pt")
-            if gap < best["val_gap_vs_expert"]:
-                best = {"val_gap_vs_expert": gap, "step": step}
-                torch.save(model.state_dict(), run / "best.pt")
-            _write_csv(run / "train.csv", train_rows)
-            _write_csv(run / "val.csv", val_rows)
-    bar.close()
-    _write_csv(run / "train.csv", train_rows)
-    _write_csv(run / "val.csv", val_rows)
-    _plot(run, train_rows, val_rows, FLEET_AXES)
 
-    model.load_state_dict(torch.load(run / "best.pt"))
-    metrics = {
-        "val_gap_vs_expert": best["val_gap_vs_expert"],
-        "best_step": best["step"],
-        "steps_done": len(train_rows),
+    def step_loss(idx: int) -> tuple[torch.Tensor, float]:
+        s = pool[idx]
+        plans, logp = sample_plans(network_rows(model, s), s, cfg.ants, cfg.beta, gen)
+        costs = torch.tensor([plan_cost(s, p) for p in plans])
+        return carl_loss(costs, logp), float(costs.mean()) / pool_expert[idx]
+
+    metrics = fit(model, cfg, run, len(pool), rng, step_loss,
+                  lambda: construction_gap(model, val, val_expert, cfg.beta), "train[fleet carl]", FLEET_AXES)
+    metrics |= {
         "val_instances": len(val),
         "val_protocol": f"the cheapest of {VAL_ANTS} fleet plans sampled as the fleet colony's ants build them "
                         f"(seed 1), full cost model with legs on their shortest paths, vs the same with Eq. 7 "

@@ -18,6 +18,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -349,6 +350,54 @@ def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promo
     return folder
 
 
+def fit(model: NahacoNet, cfg: TrainConfig, run: Path, pool_size: int, rng: np.random.Generator,
+        step_loss: Callable[[int], tuple[torch.Tensor, float]], validate_now: Callable[[], float], desc: str,
+        axes: tuple[str, str] = ROUTE_AXES) -> dict:
+    """The loop both trainers run until ``cfg.minutes`` or ``cfg.steps``: each step
+    follows the mean of ``step_loss`` (a loss and a sampled cost ratio, NaN for none) over
+    ``cfg.batch`` instances of the pool, every ``cfg.val_every`` steps ``validate_now``
+    (lower is better) picks the best checkpoint; curves and checkpoints go to ``run``.
+    Leaves ``model`` at its best checkpoint and returns where that was."""
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-5)
+    train_rows: list[dict] = []
+    val_rows: list[dict] = []
+    best = {"val_gap_vs_expert": validate_now(), "step": 0}
+    val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
+    torch.save(model.state_dict(), run / "best.pt")
+    deadline = time.monotonic() + 60.0 * cfg.minutes
+    bar = tqdm(range(1, cfg.steps + 1), desc=desc, unit="step")
+    for step in bar:
+        if time.monotonic() > deadline:
+            break
+        opt.zero_grad()
+        losses, ratios = [], []
+        for idx in rng.choice(pool_size, size=min(cfg.batch, pool_size), replace=False):
+            loss, ratio = step_loss(int(idx))
+            (loss / cfg.batch).backward()
+            losses.append(float(loss.detach()))
+            ratios.append(ratio)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        train_rows.append({"step": step, "loss": float(np.mean(losses)), "sample_cost_ratio": float(np.mean(ratios))})
+        bar.set_postfix(loss=f"{train_rows[-1]['loss']:+.4f}", cost=f"{train_rows[-1]['sample_cost_ratio']:.3f}",
+                        val=f"{100 * best['val_gap_vs_expert']:+.2f}%")
+        if step % cfg.val_every == 0:
+            gap = validate_now()
+            val_rows.append({"step": step, "val_gap_vs_expert": gap})
+            torch.save(model.state_dict(), run / f"ckpt-{step}.pt")
+            if gap < best["val_gap_vs_expert"]:
+                best = {"val_gap_vs_expert": gap, "step": step}
+                torch.save(model.state_dict(), run / "best.pt")
+            _write_csv(run / "train.csv", train_rows)
+            _write_csv(run / "val.csv", val_rows)
+    bar.close()
+    _write_csv(run / "train.csv", train_rows)
+    _write_csv(run / "val.csv", val_rows)
+    _plot(run, train_rows, val_rows, axes)
+    model.load_state_dict(torch.load(run / "best.pt"))
+    return {"val_gap_vs_expert": best["val_gap_vs_expert"], "best_step": best["step"], "steps_done": len(train_rows)}
+
+
 def train(cfg: TrainConfig) -> dict:
     """Train; returns the metrics of the best checkpoint (and exports it if asked)."""
     if cfg.purpose == "fleet":
@@ -378,60 +427,21 @@ def train(cfg: TrainConfig) -> dict:
     model = NahacoNet(f.nodes.shape[1], f.edges.shape[1], f.dynamic.shape[1], cfg.width, cfg.layers)
     if cfg.init:
         model.load_state_dict(torch.load(cfg.init))
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-5)
-    train_rows: list[dict] = []
-    val_rows: list[dict] = []
-    best = {"val_gap_vs_expert": validate(model, val, val_expert, cfg), "step": 0}
-    val_rows.append({"step": 0, "val_gap_vs_expert": best["val_gap_vs_expert"]})
-    torch.save(model.state_dict(), run / "best.pt")
-    deadline = time.monotonic() + 60.0 * cfg.minutes
-    bar = tqdm(range(1, cfg.steps + 1), desc=f"train[{'distil' if cfg.teacher else cfg.loss}]", unit="step")
-    for step in bar:
-        if time.monotonic() > deadline:
-            break
-        opt.zero_grad()
-        losses, ratios = [], []
-        for idx in rng.choice(len(pool), size=cfg.batch, replace=False):
-            s = pool[idx]
-            if targets is not None:
-                loss = distil_loss(model(s.nodes, s.edge_index, s.edges, s.dynamic), targets[idx]) / cfg.batch
-                loss.backward()
-                losses.append(float(loss.detach()) * cfg.batch)
-                ratios.append(float("nan"))
-                continue
-            tours, logp = sample_tours(heuristic(model, s), cfg.ants, cfg.beta, gen)
-            costs = tour_costs(tours, s.cost)
-            if s.ls is not None:  # what each start becomes after the colony's local search
-                after = [s.ls.descend(t) for t in tours.numpy().astype(np.int32)]
-                costs = (1 - cfg.ls_weight) * costs + cfg.ls_weight * torch.tensor(after, dtype=costs.dtype)
-            loss = loss_fn(costs, logp) / cfg.batch
-            loss.backward()
-            losses.append(float(loss.detach()) * cfg.batch)
-            ratios.append(float(costs.mean()) / greedy[idx])
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        train_rows.append({"step": step, "loss": float(np.mean(losses)), "sample_cost_ratio": float(np.mean(ratios))})
-        bar.set_postfix(loss=f"{train_rows[-1]['loss']:+.4f}", cost=f"{train_rows[-1]['sample_cost_ratio']:.3f}",
-                        val=f"{100 * best['val_gap_vs_expert']:+.2f}%")
-        if step % cfg.val_every == 0:
-            gap = validate(model, val, val_expert, cfg)
-            val_rows.append({"step": step, "val_gap_vs_expert": gap})
-            torch.save(model.state_dict(), run / f"ckpt-{step}.pt")
-            if gap < best["val_gap_vs_expert"]:
-                best = {"val_gap_vs_expert": gap, "step": step}
-                torch.save(model.state_dict(), run / "best.pt")
-            _write_csv(run / "train.csv", train_rows)
-            _write_csv(run / "val.csv", val_rows)
-    bar.close()
-    _write_csv(run / "train.csv", train_rows)
-    _write_csv(run / "val.csv", val_rows)
-    _plot(run, train_rows, val_rows)
 
-    model.load_state_dict(torch.load(run / "best.pt"))
-    metrics = {
-        "val_gap_vs_expert": best["val_gap_vs_expert"],
-        "best_step": best["step"],
-        "steps_done": len(train_rows),
+    def step_loss(idx: int) -> tuple[torch.Tensor, float]:
+        s = pool[idx]
+        if targets is not None:
+            return distil_loss(model(s.nodes, s.edge_index, s.edges, s.dynamic), targets[idx]), float("nan")
+        tours, logp = sample_tours(heuristic(model, s), cfg.ants, cfg.beta, gen)
+        costs = tour_costs(tours, s.cost)
+        if s.ls is not None:  # what each start becomes after the colony's local search
+            after = [s.ls.descend(t) for t in tours.numpy().astype(np.int32)]
+            costs = (1 - cfg.ls_weight) * costs + cfg.ls_weight * torch.tensor(after, dtype=costs.dtype)
+        return loss_fn(costs, logp), float(costs.mean()) / greedy[idx]
+
+    metrics = fit(model, cfg, run, len(pool), rng, step_loss, lambda: validate(model, val, val_expert, cfg),
+                  f"train[{'distil' if cfg.teacher else cfg.loss}]")
+    metrics |= {
         "val_instances": len(val),
         "val_protocol": f"colony without local search, 32 ants, {cfg.val_iterations} iterations, seed 1",
     }
