@@ -1,6 +1,7 @@
 """Neural vs expert heuristic on warehouse fleets, same request, paired per instance.
 
     python -m bench.fleet_heuristics --seconds 1 5 --csv bench/figures/fleet-heuristics-runs.csv
+    python -m bench.fleet_heuristics --versions 3 4 --seconds 1 5      # two models against the same Eq. 7 plans
     python -m bench.fleet_heuristics --from-csv bench/figures/fleet-heuristics-runs.csv
 
 Every instance of the fleet families (:mod:`bench.families`, full cost model, congestion
@@ -8,8 +9,10 @@ between routes included) is planned through the service's planner twice per budg
 default request with ``time_limit_ms`` = the budget and ``heuristic`` expert, then the
 same with ``heuristic`` neural (the model fleets plan with by default: the newest promoted
 fleet model, else the route default; or ``NAHACO_MODEL_VERSION``).
-The summary gives, per budget, neural's cost over expert's minus one per instance, its
-mean with a 95% t-interval, and the instances where neural is better / worse.
+With ``--versions`` each named store version plans the request after Eq. 7 (``model_version``),
+in turns, so that every model is paired with the same Eq. 7 plan. The summary gives, per
+model and budget, its cost over expert's minus one per instance, the mean with a 95%
+t-interval, and the instances where it is better / worse.
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ from service.planning.planner import Planner
 from service.runtime import warmup
 from service.store import ModelStore
 
-HEURISTICS = ("expert", "neural")
 # Seeds 101-105 are the fleet benchmark's report seeds (never tuned on); 106 makes six per
 # family, 30 instances per budget over the five families.
 SEEDS = (101, 102, 103, 104, 105, 106)
@@ -44,12 +46,17 @@ def collect(args: argparse.Namespace) -> Costs:
     store = ModelStore(settings.model_store, settings.model_name, settings.model_version)
     store.reload()
     single_threaded_kernels()  # as the service runs the network
-    model = store.get(None, "fleet")  # a fleet model where one is promoted, else the route default
-    print(f"model {model.ref.name}/{model.ref.version} ({model.purpose})")
+    # label -> solver options; "neural": the model fleets plan with by default (a promoted
+    # fleet model, else the route default)
+    models = {f"v{v}": {"heuristic": "neural", "model_version": v} for v in args.versions or []} or \
+        {"neural": {"heuristic": "neural"}}
+    for label, options in models.items():
+        model = store.get(options.get("model_version"), "fleet")
+        print(f"{label}: model {model.ref.name}/{model.ref.version} ({model.purpose})")
+    heuristics = {"expert": {"heuristic": "expert"}} | models
     planner = Planner(settings, store)
-    for h in HEURISTICS:  # compile the kernels and load the model before any clock starts
-        planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300,
-                                                                                  "heuristic": h})))
+    for options in heuristics.values():  # compile the kernels and load the models before any clock starts
+        planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300, **options})))
     warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
     costs: Costs = {}
     for name in args.sets:
@@ -58,16 +65,17 @@ def collect(args: argparse.Namespace) -> Costs:
             line = [label]
             for seconds in args.seconds:
                 budget = f"{seconds:g}s"
-                for h in HEURISTICS:
+                for h, options in heuristics.items():
                     body = family_request(name, seed, solver={"time_limit_ms": int(1000 * seconds),
-                                                             "seed": args.seed, "heuristic": h})
+                                                             "seed": args.seed, **options})
                     resp = planner.plan(PlanRequest.model_validate(body))
                     if resp.unassigned:
                         raise RuntimeError(f"{label}: {len(resp.unassigned)} cargo unassigned")
                     costs[label, budget, h] = resp.totals.cost
-                ratio = costs[label, budget, "neural"] / costs[label, budget, "expert"] - 1
-                line.append(f"{budget}: expert {costs[label, budget, 'expert']:.1f} neural "
-                            f"{costs[label, budget, 'neural']:.1f} ({100 * ratio:+.2f}%)")
+                expert = costs[label, budget, "expert"]
+                line.append(f"{budget}: expert {expert:.1f} " + " ".join(
+                    f"{m} {costs[label, budget, m]:.1f} ({100 * (costs[label, budget, m] / expert - 1):+.2f}%)"
+                    for m in models))
             print(" | ".join(line), flush=True)
     return costs
 
@@ -75,15 +83,17 @@ def collect(args: argparse.Namespace) -> Costs:
 def summarise(costs: Costs) -> str:
     labels = list(dict.fromkeys(k[0] for k in costs))
     budgets = list(dict.fromkeys(k[1] for k in costs))
+    models = [h for h in dict.fromkeys(k[2] for k in costs) if h != "expert"]
     families = list(dict.fromkeys(lab.split("#")[0] for lab in labels))
     groups = {f: [lab for lab in labels if lab.split("#")[0] == f] for f in families} | {"**all**": labels}
-    out = [("neural / expert - 1 per instance, total cost (congestion included): mean [95% CI]; "
-            "instances where neural is better / worse"), "",
-           "| family | " + " | ".join(budgets) + " |", "|---|" + "---|" * len(budgets)]
+    columns = [(m, b) for m in models for b in budgets]
+    out = [("model / expert - 1 per instance, total cost (congestion included): mean [95% CI]; "
+            "instances where the model is better / worse"), "",
+           "| family | " + " | ".join(f"{m}, {b}" for m, b in columns) + " |", "|---|" + "---|" * len(columns)]
     for group, mine in groups.items():
         cells = []
-        for b in budgets:
-            diff = np.array([costs[lab, b, "neural"] / costs[lab, b, "expert"] - 1 for lab in mine])
+        for m, b in columns:
+            diff = np.array([costs[lab, b, m] / costs[lab, b, "expert"] - 1 for lab in mine])
             cells.append(f"{interval(diff, unit='%')}; {(diff < 0).sum()} / {(diff > 0).sum()}")
         out.append(f"| {group} | " + " | ".join(cells) + " |")
     return "\n".join(out)
@@ -110,6 +120,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS))
     ap.add_argument("--seconds", nargs="*", type=float, default=[1.0, 5.0])
     ap.add_argument("--seed", type=int, default=1, help="solver seed")
+    ap.add_argument("--versions", nargs="*", type=int, help="store versions to plan with (model_version), each "
+                    "against the same Eq. 7 plan; default the model fleets plan with by default")
     ap.add_argument("--csv", type=Path, help="write every plan's cost here")
     ap.add_argument("--from-csv", type=Path, help="only summarise the plans recorded in this file")
     args = ap.parse_args(argv)

@@ -47,11 +47,13 @@ log = logging.getLogger("service.train")
 TRAIN_SEEDS = range(1000, 2000)  # of the families: tuning uses 1-3, the benches report 101-106
 VALIDATION_SEEDS = (2001, 2002, 2003)
 PROMOTION_SEEDS = (3001, 3002, 3003, 3004, 3005)
-# Promotion plans every held-out instance through the planner at this limit: a cheaper
-# start for the colony's ants is not a cheaper plan (v4's sampled plans were 17% below
-# Eq. 7's and its 1 s plans 0.3% above, bench/RESULTS.md), so a fleet model is promoted on
-# what fleets are served, not on what it was trained for.
-PROMOTION_MS = 1000
+# Promotion plans every held-out instance through the planner for this many iterations: a
+# cheaper start for the colony's ants is not a cheaper plan (v4's sampled plans were 17%
+# below Eq. 7's and its 1 s plans 0.3% above, bench/RESULTS.md), so a fleet model is
+# promoted on what fleets are served, not on what it was trained for. An iteration budget,
+# not a time limit: the same plans on any machine and in any run (25 fleets at 1 s spread
+# by half a point between two runs), about 1.5 s of a 300-cargo fleet's search here.
+PROMOTION_ITERATIONS = 20
 VAL_ANTS = 16
 CANDIDATES = FleetParams.candidates
 EXPERT_BETA = 2.0
@@ -269,9 +271,10 @@ def architecture(state: dict[str, torch.Tensor]) -> dict[str, int]:
 
 def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> dict:
     """Whether fleet model ``version`` of ``store`` may plan fleets by default: the held-out
-    fleet instances (the families at PROMOTION_SEEDS) planned through the planner at
-    PROMOTION_MS with Eq. 7, with it, and with the model fleets plan with by default among
-    the other versions; each gap is the mean of cost / Eq. 7's - 1 (total cost)."""
+    fleet instances (the families at PROMOTION_SEEDS) planned through the planner for
+    PROMOTION_ITERATIONS iterations with Eq. 7, with it, and with the model fleets plan
+    with by default among the other versions; each gap is the mean of cost / Eq. 7's - 1
+    (total cost)."""
     from service.config import Settings
     from service.model.threads import single_threaded_kernels
     from service.planning.planner import Planner
@@ -286,8 +289,8 @@ def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> d
     versions = {"candidate": candidate.ref.version} | ({"baseline": base.ref.version} if base is not None else {})
 
     def plan(request: PlanRequest, model_version: int | None) -> float:
-        solver = {"time_limit_ms": PROMOTION_MS, "seed": 1, "heuristic": "expert" if model_version is None
-                  else "neural", "model_version": model_version}
+        solver = {"iterations": PROMOTION_ITERATIONS, "stop_when_converged": False, "seed": 1,
+                  "heuristic": "expert" if model_version is None else "neural", "model_version": model_version}
         return planner.plan(request.model_copy(update={"solver": request.solver.model_copy(update=solver)})
                             ).totals.cost
 
@@ -301,9 +304,9 @@ def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> d
     decision = promotion(float(np.mean(gaps["candidate"])), base.ref.version if base is not None else None,
                          float(np.mean(gaps["baseline"])) if base is not None else None, forced)
     decision["protocol"] = (f"{len(requests)} held-out fleet instances (the families at seeds "
-                            f"{list(PROMOTION_SEEDS)}) planned through the planner at {PROMOTION_MS} ms, solver "
-                            "seed 1, with Eq. 7, this version and the fleets' default among the others: mean total "
-                            "cost over Eq. 7's - 1")
+                            f"{list(PROMOTION_SEEDS)}) planned through the planner for {PROMOTION_ITERATIONS} "
+                            "iterations, solver seed 1, with Eq. 7, this version and the fleets' default among the "
+                            "others: mean total cost over Eq. 7's - 1")
     return decision
 
 

@@ -69,7 +69,7 @@ def _fleet_version() -> int:
     ids=["fleet50", "fleet-with-terminals"],
 )
 def test_the_shipped_fleet_model_plans_valid_fleets(client, body):
-    """Asked for by version (it is not promoted: bench/RESULTS.md), it reads the AGVs."""
+    """Named by version (it is also the fleets' default while promoted), it reads the AGVs."""
     version = _fleet_version()
     body = {**body, "solver": {**body["solver"], "heuristic": "neural", "model_version": version}}
     r = client.post("/v1/plans", json=body)
