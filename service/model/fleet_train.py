@@ -1,6 +1,6 @@
 """CARL over fleet plans: the NAHACO network trained for the fleet colony's construction.
 
-    python -m service train --purpose fleet --minutes 20 --width 16 --layers 3 --version 4
+    python -m service train --purpose fleet --start-from 3 --minutes 25 --version 4
 
 A fleet model reads the route features and, per stop, the fleet's (features.fleet_nodes:
 demand over the AGVs' capacities, distance to a lift, background traffic, cost from the
@@ -15,10 +15,10 @@ CARL loss (:func:`service.model.carl.carl_loss`).
 Checkpoints are chosen by what the network is trained for: the cheapest of ``VAL_ANTS``
 sampled plans per instance, against the same with Eq. 7 (beta 2). A version is promoted by
 what fleets are served (:func:`judge_fleet`): held-out instances planned through the
-planner at a time limit, against Eq. 7 and against the model fleets plan with by default
-before it (the route default, or an older fleet model). Training instances are the fleet benchmark's warehouse families
-(:mod:`bench.families`) at seeds neither tuned nor reported on, so this runs from the
-repository root.
+planner for a fixed number of iterations, against Eq. 7 and against the model fleets plan
+with by default before it (the route default, or an older fleet model). Training
+instances are the fleet benchmark's warehouse families (:mod:`bench.families`) at seeds
+neither tuned nor reported on, so this runs from the repository root.
 """
 
 from __future__ import annotations
@@ -129,7 +129,8 @@ def sample_plans(rows: torch.Tensor, s: FleetSample, n_ants: int, beta: float,
     """``n_ants`` fleet plans drawn as the fleet colony's ants draw them (tau = 1): vehicles
     in a random order, each route taking the next stop with p ∝ exp(beta * rows[place])
     among the unvisited stops of the place's candidate list that fit what is left of its
-    capacity (all that fit where none of those does), closing when none does. Returns the plans and each one's log-probability (differentiable in ``rows``)."""
+    capacity (all that fit where none of those does), closing when none does. Returns the
+    plans and each one's log-probability (differentiable in ``rows``)."""
     n, k = s.demand.shape[0], len(s.start)
     cap = torch.from_numpy(s.capacity).float()
     order = torch.stack([torch.randperm(k, generator=gen) for _ in range(n_ants)])  # (A, K)
