@@ -121,7 +121,8 @@ def test_api_plans_name_the_model_version(tmp_path):
         assert manifest["metrics"]["val_gap_vs_expert"] == pytest.approx(-0.01)
         assert c.get("/v1/models/nahaco/5").status_code == 404
         metrics = c.get("/metrics").text
-        assert 'nahaco_model_in_use{name="nahaco",version="2"} 1.0' in metrics
+        assert 'nahaco_model_in_use{name="nahaco",purpose="route",version="2"} 1.0' in metrics
+        assert 'nahaco_model_in_use{name="nahaco",purpose="fleet",version="2"} 1.0' in metrics  # no fleet model
         assert 'nahaco_model_plans_total{heuristic="neural",version="1"} 1.0' in metrics
 
 

@@ -50,7 +50,8 @@ class Metrics:
             registry=r,
         )
         self.model_info = Gauge(
-            "nahaco_model_in_use", "1 for the default model version", ["name", "version"], registry=r
+            "nahaco_model_in_use", "1 for the default model version of each purpose (route, fleet)",
+            ["name", "version", "purpose"], registry=r
         )
         self.model_plans = Counter(
             "nahaco_model_plans", "Plans made per heuristic and model version",

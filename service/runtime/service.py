@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from service.config import Settings
 from service.domain.errors import DeadlineExceeded, Overloaded, ServiceError, TooLarge
 from service.domain.schemas import PlanRequest, PlanResponse
+from service.model.features import KINDS
 from service.model.threads import single_threaded_kernels
 from service.planning.planner import Planner, check_estimate, check_limits, deadline_of
 from service.runtime import warmup
@@ -124,9 +125,10 @@ class Service:
 
     def _publish_model(self) -> None:
         self.metrics.model_info.clear()
-        model = self.store.default()
-        if model is not None:
-            self.metrics.model_info.labels(model.ref.name, str(model.ref.version)).set(1)
+        for purpose in KINDS:
+            model = self.store.default(purpose=purpose)
+            if model is not None:
+                self.metrics.model_info.labels(model.ref.name, str(model.ref.version), purpose).set(1)
 
     def reload_models(self) -> dict:
         report = self.store.reload()
