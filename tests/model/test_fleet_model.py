@@ -51,6 +51,17 @@ def test_fleet_features_are_the_route_features_and_what_a_fleet_plan_needs():
     assert (extra["local_traffic"] > 0).any() and np.isclose(extra["start_cost"][1:].mean(), 1.0, atol=0.05)
 
 
+def test_fleet_features_follow_the_stops_not_their_order():
+    """Reordering the cargo reorders the rows of every fleet feature, nothing else."""
+    body = fleet_request(30, 3, 5)
+    order = np.random.default_rng(0).permutation(len(body["cargo"]))
+    shuffled = {**body, "cargo": [body["cargo"][i] for i in order]}
+    rows = [build_problem(PlanRequest.model_validate(b)) for b in (body, shuffled)]
+    cap = capacities(PlanRequest.model_validate(body))
+    a, b = (feats.fleet_nodes(p, cap) for p in rows)
+    assert np.allclose(b, a[np.r_[0, order + 1]])
+
+
 def test_sampled_plans_serve_every_stop_once_within_each_agvs_capacity(sample):
     plans, logp = ft.sample_plans(sample.log_expert, sample, 6, 2.0, torch.Generator().manual_seed(0))
     demand = sample.demand.numpy()
