@@ -106,7 +106,7 @@ class LoadedModel:
     def heuristic(self, problem: Problem, capacity: np.ndarray | None = None) -> np.ndarray:
         """(n, n) heuristic over the stops: the network's value per candidate leg, ~0
         elsewhere. A fleet model reads the whole fleet problem and the AGVs' (K, 3)
-        ``capacity``; a route model reads the stops alone."""
+        ``capacity``; a route model reads the stops alone and ignores it."""
         k = self.manifest.features.k
         stops = problem.stops()
         if self.purpose == "fleet":

@@ -100,12 +100,23 @@ def _leg_features(cost: np.ndarray, distance: np.ndarray, congestion: np.ndarray
     return edges, dynamic
 
 
+def _positions(t: np.ndarray) -> tuple[np.ndarray, float]:
+    """Stop positions from the instance's corner, and the extent they are scaled by."""
+    xyz = t[:, :3] - t[:, :3].min(axis=0)
+    return xyz, float(xyz.max()) or 1.0
+
+
+def stop_demand(problem: Problem) -> np.ndarray:
+    """(n, 3) each stop's weight, size and item (the depot's 0), as AGV capacities count them."""
+    t = problem.cargo_tensor
+    return np.column_stack([t[:, 4], t[:, 3], np.r_[0.0, np.ones(problem.n - 1)]])
+
+
 def build(problem: Problem, k: int) -> Features:
     """Features of a problem with a k-nearest candidate graph by leg cost."""
     n = problem.n
     t = problem.cargo_tensor
-    xyz = t[:, :3] - t[:, :3].min(axis=0)
-    extent = float(xyz.max()) or 1.0
+    xyz, extent = _positions(t)
     is_depot = np.zeros(n)
     is_depot[0] = 1.0
     nodes = np.column_stack(
@@ -139,7 +150,7 @@ def fleet_nodes(problem: Problem, capacity: np.ndarray) -> np.ndarray:
     Without a warehouse graph the lift and traffic columns are 0."""
     n = problem.n
     t = problem.cargo_tensor
-    demand = np.column_stack([t[:, 4], t[:, 3], np.r_[0.0, np.ones(n - 1)]])
+    demand = stop_demand(problem)
     out = np.zeros((n, 7))
     load = 0.0
     for d in range(3):
@@ -152,8 +163,7 @@ def fleet_nodes(problem: Problem, capacity: np.ndarray) -> np.ndarray:
     out[:, 6] = load
     g, nodes = problem.graph, problem.stop_nodes
     if g is not None and nodes is not None:
-        xyz = t[:, :3] - t[:, :3].min(axis=0)
-        extent = float(xyz.max()) or 1.0
+        extent = _positions(t)[1]
         src, dst = g.arc_src, g.weight.indices
         between = g.xyz[src, 2] != g.xyz[dst, 2]
         lifts = np.unique(np.concatenate([src[between], dst[between]]))

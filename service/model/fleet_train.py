@@ -39,7 +39,14 @@ from service.domain.schemas import PlanRequest
 from service.model import features as feats
 from service.model.carl import carl_loss
 from service.model.network import NahacoNet
-from service.model.train import TrainConfig, export, fit, promotion, record_promotion
+from service.model.train import (
+    TrainConfig,
+    export,
+    fit,
+    promotion,
+    record_promotion,
+    seeded_run,
+)
 from service.planning.fleet import capacities, leg_paths
 
 log = logging.getLogger("service.train")
@@ -95,8 +102,7 @@ def to_fleet_sample(request: PlanRequest, k: int) -> FleetSample:
     cap = capacities(request)
     f = feats.build_fleet(problem, cap, k)
     n = problem.n
-    t = problem.cargo_tensor
-    demand = np.column_stack([t[:, 4], t[:, 3], np.r_[0.0, np.ones(n - 1)]])
+    demand = feats.stop_demand(problem)
     expert = normalised_power(np.ascontiguousarray(problem.cost, dtype=np.float64), 1.0, True)[:, :n]
     lp = leg_paths(problem, request)
     return FleetSample(
@@ -187,7 +193,9 @@ def sample_plans(rows: torch.Tensor, s: FleetSample, n_ants: int, beta: float,
 
 @nb.njit(cache=True, nogil=True)
 def _induced(legs_from, legs_to, route_of, n_routes, pred, tail, chain, nodes, w):  # pragma: no cover
-    """sum_c w_c (F_c^2 - sum_r f_rc^2) of legs on their shortest paths (place i's tree)."""
+    """sum_c w_c (F_c^2 - sum_r f_rc^2) of legs on their shortest paths (place i's tree):
+    planning.fleet.legs_cost's induced congestion, compiled for the training's every plan
+    (0.23 against 2.55 ms a 400-cargo plan; a test holds the two to the same figure)."""
     flow = np.zeros((n_routes, w.shape[0]))
     for q in range(legs_from.shape[0]):
         i, v = legs_from[q], nodes[legs_to[q]]
@@ -315,11 +323,7 @@ def train_fleet(cfg: TrainConfig, store: Path, start: dict | None = None) -> dic
     """Train a fleet model with ``cfg``, from the route weights ``start`` if given; returns
     the best checkpoint's metrics, the model in ``run_dir/best.pt``, exported and judged
     (:func:`judge_fleet`) if asked."""
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    run = Path(cfg.run_dir)
-    run.mkdir(parents=True, exist_ok=True)
+    rng, gen, run = seeded_run(cfg)
     n_seeds = max(1, cfg.pool // 5)
     seeds = [int(x) for x in rng.choice(np.asarray(TRAIN_SEEDS), size=n_seeds, replace=False)]
     log.info("building %d fleet training instances", 5 * n_seeds)

@@ -350,6 +350,15 @@ def export(model: NahacoNet, cfg: TrainConfig, metrics: dict, store: Path, promo
     return folder
 
 
+def seeded_run(cfg: TrainConfig) -> tuple[np.random.Generator, torch.Generator, Path]:
+    """A training run's random streams (numpy's for the data, torch's for sampling; torch's
+    global seed for the weights) from ``cfg.seed``, and its folder."""
+    torch.manual_seed(cfg.seed)
+    run = Path(cfg.run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    return np.random.default_rng(cfg.seed), torch.Generator().manual_seed(cfg.seed), run
+
+
 def fit(model: NahacoNet, cfg: TrainConfig, run: Path, pool_size: int, rng: np.random.Generator,
         step_loss: Callable[[int], tuple[torch.Tensor, float]], validate_now: Callable[[], float], desc: str,
         axes: tuple[str, str] = ROUTE_AXES) -> dict:
@@ -406,11 +415,7 @@ def train(cfg: TrainConfig) -> dict:
         store = _store_path(cfg)
         start = _loaded_store(store, cfg).get(cfg.start_from).module.state_dict() if cfg.start_from else None
         return fleet_train.train_fleet(cfg, store, start)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    run = Path(cfg.run_dir)
-    run.mkdir(parents=True, exist_ok=True)
+    rng, gen, run = seeded_run(cfg)
     loss_fn = LOSSES[cfg.loss]
 
     log.info("building %d training instances", cfg.pool)

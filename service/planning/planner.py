@@ -120,11 +120,10 @@ class NeuralHeuristic(Protocol):
 
     ref: ModelRef
     beta: float  # exponent of the heuristic in Eq. 2
-    purpose: str  # route or fleet: what it was trained for
 
     def heuristic(self, problem: Problem, capacity: np.ndarray | None = None) -> np.ndarray:
         """(n, n) heuristic over the stops; legs off the candidate graph near zero. A fleet
-        model reads the whole problem and the AGVs' (K, 3) capacities."""
+        model reads the AGVs' (K, 3) capacities too (None: a single route's request)."""
         ...
 
 
@@ -204,8 +203,7 @@ class Planner:
         problem = build_problem(request, single_route=single)
         eta = None  # the expert heuristic, 1 / cost (Eq. 7), computed where it is used
         if model is not None:  # the network scores the stops; AGV terminals keep Eq. 7
-            stops = (model.heuristic(problem, fleet.capacities(request)) if model.purpose == "fleet"
-                     else model.heuristic(problem.stops()))
+            stops = model.heuristic(problem, fleet.capacities(request) if request.agvs is not None else None)
             if problem.cost.shape[0] == problem.n:
                 eta = stops
             else:
