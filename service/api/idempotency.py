@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 from collections.abc import Awaitable, Callable
 
 import anyio
@@ -23,6 +24,8 @@ from fastapi import Response
 from service.api.errors import status_of
 from service.domain.errors import Conflict, InvalidRequest, ServiceError
 from service.runtime.service import Service
+
+log = logging.getLogger(__name__)
 
 Answer = tuple[int, str, dict]  # status, the body (text), headers (content-type among them)
 
@@ -89,5 +92,5 @@ async def _renew(store, key: str, lease_s: float) -> None:
         await asyncio.sleep(lease_s / 3)
         try:
             await anyio.to_thread.run_sync(store.renew_key, key, lease_s)
-        except Exception:  # the store may be briefly away: the lease still has time
-            pass
+        except Exception as exc:  # noqa: BLE001 - the store may be briefly away: the lease still has time
+            log.warning("could not renew the lease of idempotency key %s (retrying): %s", key, exc)
