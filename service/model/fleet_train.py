@@ -278,23 +278,20 @@ def architecture(state: dict[str, torch.Tensor]) -> dict[str, int]:
             "mlp_layers": count("hidden.", ".weight") + 1}
 
 
-def judge_fleet(store: Path, name: str, version: int, forced: bool = False) -> dict:
-    """Whether fleet model ``version`` of ``store`` may plan fleets by default: the held-out
-    fleet instances (the families at PROMOTION_SEEDS) planned through the planner for
-    PROMOTION_ITERATIONS iterations with Eq. 7, with it, and with the model fleets plan
-    with by default among the other versions; each gap is the mean of cost / Eq. 7's - 1
-    (total cost)."""
+def judge_fleet(models, version: int, forced: bool = False) -> dict:
+    """Whether fleet model ``version`` of the loaded store ``models`` may plan fleets by
+    default: the held-out fleet instances (the families at PROMOTION_SEEDS) planned through
+    the planner for PROMOTION_ITERATIONS iterations with Eq. 7, with it, and with the model
+    fleets plan with by default among the other versions; each gap is the mean of cost /
+    Eq. 7's - 1 (total cost)."""
     from service.config import Settings
     from service.model.threads import single_threaded_kernels
     from service.planning.planner import Planner
-    from service.store import ModelStore
 
-    models = ModelStore(store, name)
-    models.reload()
     candidate = models.get(version, "fleet")
     base = models.default(exclude=version, purpose="fleet")
     single_threaded_kernels()  # as the service plans
-    planner = Planner(Settings(model_store=store, model_name=name, warmup=False), models)
+    planner = Planner(Settings(model_store=models.root, model_name=models.name, warmup=False), models)
     versions = {"candidate": candidate.ref.version} | ({"baseline": base.ref.version} if base is not None else {})
 
     def plan(request: PlanRequest, model_version: int | None) -> float:
@@ -360,7 +357,11 @@ def train_fleet(cfg: TrainConfig, store: Path, start: dict | None = None) -> dic
     if cfg.export:
         # Not promoted until judged: a run cut short between the two leaves it unserved.
         folder = export(model, cfg, metrics, store, {"promoted": False})
-        decision = judge_fleet(store, cfg.name, cfg.version, cfg.promote)
+        from service.store import ModelStore
+
+        models = ModelStore(store, cfg.name)
+        models.reload()  # with the version just exported
+        decision = judge_fleet(models, cfg.version, cfg.promote)
         record_promotion(store, cfg.name, cfg.version, decision)
         metrics["promotion"] = decision
         log.info("exported %s (%s)", folder, "promoted" if decision["promoted"] else "not promoted")

@@ -308,11 +308,12 @@ def judge(cfg: TrainConfig) -> dict:
     among the other versions, and record the decision in its manifest (``--promote``
     forces it)."""
     store = _store_path(cfg)
-    candidate = _loaded_store(store, cfg).get(cfg.judge, "fleet")
+    models = _loaded_store(store, cfg)
+    candidate = models.get(cfg.judge, "fleet")
     if candidate.purpose == "fleet":
         from service.model.fleet_train import judge_fleet
 
-        decision = judge_fleet(store, cfg.name, cfg.judge, cfg.promote)
+        decision = judge_fleet(models, cfg.judge, cfg.promote)
     else:
         decision = measure_promotion(candidate.module, _config_for(cfg, candidate), store, exclude=cfg.judge)
     record_promotion(store, cfg.name, cfg.judge, decision)

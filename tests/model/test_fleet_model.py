@@ -110,9 +110,14 @@ def test_route_weights_widened_for_a_fleet_network_score_as_the_route_model(samp
     assert torch.allclose(a, b, atol=1e-6)
 
 
-def test_a_fleet_training_run_exports_a_fleet_model_that_fleet_requests_plan_with(tmp_path, monkeypatch):
+@pytest.fixture
+def small_judge(monkeypatch):
+    """Promotion on two small held-out fleets, two iterations each."""
     monkeypatch.setattr(ft, "family_pool", lambda seeds: [small(s % 7, cargo=20, agvs=2) for s in seeds[:2]])
     monkeypatch.setattr(ft, "PROMOTION_ITERATIONS", 2)
+
+
+def test_a_fleet_training_run_exports_a_fleet_model_that_fleet_requests_plan_with(tmp_path, small_judge):
     store = tmp_path / "store"
     add_version(store, 1)  # the route default fleets plan with until a fleet model is promoted
     cfg = TrainConfig(purpose="fleet", minutes=5, steps=2, pool=5, batch=2, ants=4, width=8, layers=2, k=8,
@@ -143,9 +148,7 @@ def test_a_fleet_training_run_exports_a_fleet_model_that_fleet_requests_plan_wit
     assert (err.value.code, err.value.field) == ("model_purpose", "solver.model_version")
 
 
-def test_judging_a_fleet_model_plans_the_held_out_fleets_and_records_the_decision(tmp_path, monkeypatch):
-    monkeypatch.setattr(ft, "family_pool", lambda seeds: [small(s % 7, cargo=20, agvs=2) for s in seeds[:2]])
-    monkeypatch.setattr(ft, "PROMOTION_ITERATIONS", 2)
+def test_judging_a_fleet_model_plans_the_held_out_fleets_and_records_the_decision(tmp_path, small_judge):
     add_version(tmp_path, 1)
     add_version(tmp_path, 2, purpose="fleet", promoted={"promoted": False})
     decision = judge(TrainConfig(judge=2, store=str(tmp_path)))
@@ -155,7 +158,7 @@ def test_judging_a_fleet_model_plans_the_held_out_fleets_and_records_the_decisio
     store.reload()
     assert store.manifest("nahaco", 2).promotion.promoted == decision["promoted"]
     assert store.default(purpose="fleet").ref.version == (2 if decision["promoted"] else 1)
-    again = ft.judge_fleet(tmp_path, "nahaco", 2)  # an iteration budget: the same plans every time
+    again = ft.judge_fleet(store, 2)  # an iteration budget: the same plans every time
     assert again["val_gap_vs_expert"] == decision["val_gap_vs_expert"]
 
 
