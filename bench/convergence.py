@@ -25,7 +25,8 @@ from bench.quality import problems
 from bench.references import lkh3
 from service.aco import ColonyParams, MaxRuntime, MultipleCriteria, NoImprovement, solve
 from service.config import Settings
-from service.planning.planner import converge_patience
+from service.planning.planner import Planner, converge_patience
+from service.runtime import warmup
 
 
 def _rule(text: str) -> tuple[int, float, int | None]:
@@ -60,8 +61,7 @@ def main() -> None:
     args = ap.parse_args()
     rules = [_rule(r) for r in args.rules]
     cap = Settings().default_time_limit_ms / 1000
-    for _, p in problems("wh100", 1, 0):  # compile the kernels before any clock starts
-        search(p.cost, (1, 0.0, None), 0, 0.05)
+    warmup.prepare(Planner(Settings(warmup=False)))  # every kernel before any clock starts
     rows = []
     for name in args.sets:
         runs: dict[tuple[int, float, int | None], list[tuple[float, float]]] = {r: [] for r in rules}

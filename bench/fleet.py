@@ -43,17 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.families import FAMILIES, REPORT_SEEDS, TUNING_SEEDS, family_request
+from bench.induced_floor import induced_floor
 from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
-from service.instances import fleet_request
 from service.planning.fleet import REROUTE_ROUNDS, rerouted
 from service.planning.planner import Planner
 from service.planning.report import PlannedRoute, leg_arcs, report
 from service.runtime import warmup
-
-from bench.families import FAMILIES, REPORT_SEEDS, TUNING_SEEDS, family_request
-from bench.induced_floor import induced_floor
 
 ROOT = Path(__file__).resolve().parent.parent
 CVRP_X = ROOT.parent / "shared" / "bench-data" / "cvrp-x"
@@ -178,9 +176,7 @@ CVRP_SOLVERS = {"nahaco": None, "nahaco-nostop": None, "pyvrp": run_pyvrp, "orto
 def bench_cvrp(args: argparse.Namespace) -> None:
     names = args.names or cvrp_names(args.min_n, args.max_n)
     planner = Planner(Settings(warmup=False))
-    # Warm the kernels before any clock starts (one tiny plan compiles or loads them).
-    run_nahaco(read_cvrp(names[0]), 0.2, 0, planner)
-    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
+    warmup.prepare(planner)  # before any clock starts, as the service does before it reports ready
     rows = []
     for name in names:
         inst = read_cvrp(name)
@@ -286,8 +282,7 @@ def _service(planner: Planner, body: dict, problem, **cost_model) -> tuple[list[
 
 def bench_warehouse(args: argparse.Namespace) -> None:
     planner = Planner(Settings(warmup=False))
-    planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300})))  # warm
-    warmup.freeze_heap()
+    warmup.prepare(planner)  # before any clock starts, as the service does before it reports ready
     solver = {"time_limit_ms": int(args.seconds * 1000), "seed": args.seed}
     if args.no_stop:
         solver["stop_when_converged"] = False

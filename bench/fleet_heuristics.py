@@ -55,9 +55,9 @@ def collect(args: argparse.Namespace) -> Costs:
         print(f"{label}: model {model.ref.name}/{model.ref.version} ({model.purpose})")
     heuristics = {"expert": {"heuristic": "expert"}} | models
     planner = Planner(settings, store)
-    for options in heuristics.values():  # compile the kernels and load the models before any clock starts
+    for options in models.values():  # load the models before any clock starts
         planner.plan(PlanRequest.model_validate(fleet_request(30, 3, 0, solver={"time_limit_ms": 300, **options})))
-    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
+    warmup.prepare(planner, neural=store.default() is not None)  # every kernel, as the service compiles them
     costs: Costs = {}
     for name in args.sets:
         for seed in args.seeds:

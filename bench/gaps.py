@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from service.config import Settings
-from service.domain.schemas import PlanRequest
 from service.planning.planner import Planner
 from service.runtime import warmup
 
@@ -74,11 +73,10 @@ def main(argv: list[str] | None, doc: str | None, names: Callable[[], list[str]]
     args = ap.parse_args(argv)
     planner = Planner(Settings(warmup=False))
     todo = args.names or names()
-    # Bounded by iterations, not time: a time-limited warm-up on a cold cache stops after its
-    # first round and leaves the kernels it did not reach to compile inside the first timed
-    # plan (C101 took 24.5 s of its 5 s and missed its best-known by 8%).
-    planner.plan(PlanRequest.model_validate({**request(read(todo[0]), 0.2, 0), "solver": {"iterations": 2, "seed": 0}}))
-    warmup.freeze_heap()  # as the service does: no full collection over the start-up heap inside a plan
+    # Every kernel before any clock starts: a time-limited warm-up on a cold cache stops after
+    # its first round and leaves the kernels it did not reach to compile inside the first
+    # timed plan (C101 took 24.5 s of its 5 s and missed its best-known by 8%).
+    warmup.prepare(planner)
     runs = solvers(args, planner)
     rows = run_all(todo, read, {s: runs[s] for s in args.solvers})
     print_gaps(rows, args.solvers, title.format(n=len(rows), seconds=args.seconds))

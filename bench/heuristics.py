@@ -35,10 +35,12 @@ from bench.references import lkh3
 from service.aco import ColonyParams, MaxIterations, MaxRuntime, solve
 from service.aco.colony import candidate_lists
 from service.aco.construct import nearest_neighbour
-from service.config import get_settings
+from service.config import Settings, get_settings
 from service.domain.cost import expert_heuristic, tour_cost
 from service.domain.problem import Problem
 from service.model.threads import single_threaded_kernels
+from service.planning.planner import Planner
+from service.runtime import warmup
 from service.store import LoadedModel, ModelStore
 
 Heuristic = tuple[Callable[[Problem], np.ndarray], float]  # (eta of a problem, beta)
@@ -56,10 +58,13 @@ def load_model() -> LoadedModel:
 
 
 def warm_up(heuristics: dict[str, Heuristic]) -> None:
-    """Compile the kernels and run the network once before any clock starts."""
+    """Compile every kernel and run the network once before any clock starts, then freeze
+    the heap as the service does."""
+    warmup.compile_kernels(Planner(Settings(warmup=False)))
     for _, p in problems("wh100", 1, 0):
         for make_eta, beta in heuristics.values():
             solve(p.cost, make_eta(p), ColonyParams(beta=beta), MaxRuntime(0.05), seed=0)
+    warmup.freeze_heap()
 
 
 def plan_instance(p: Problem, t_ref: float, heuristics: dict[str, Heuristic], regimes: list[str],

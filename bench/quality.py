@@ -22,10 +22,13 @@ import numpy as np
 
 from bench.references import lkh3, ortools_gls
 from service.aco import ColonyParams, MaxRuntime, solve, solve_ils
+from service.config import Settings
 from service.domain.cost import expert_heuristic
 from service.domain.problem import Problem, build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import tsp_coords, tsp_request, warehouse_request
+from service.planning.planner import Planner
+from service.runtime import warmup
 
 ROOT = Path(__file__).resolve().parent.parent
 PUBLIC = ROOT.parent / "shared" / "bench-data"
@@ -143,11 +146,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--json", type=Path, help="also write the rows here")
     args = ap.parse_args()
-    # Compile the kernels before any clock starts.
+    # Compile every kernel before any clock starts (a short timed run compiles only what it
+    # reaches), the ILS baseline's on top, then freeze the heap as the service does.
+    warmup.compile_kernels(Planner(Settings(warmup=False)))
     for _, p in problems("tsp100", 1, 0):
         solve(p.cost, _expert(p), ColonyParams(), MaxRuntime(0.05), seed=0)
         solve(p.cost + np.triu(np.ones_like(p.cost)), _expert(p), ColonyParams(), MaxRuntime(0.05), seed=0)
         solve_ils(p.cost, MaxRuntime(0.05))
+    warmup.freeze_heap()
     rows = run(args.sets, args.solvers, args.instances, args.seed)
     print(f"\nmachine: {platform.processor() or platform.machine()}, {platform.python_version()}; "
           f"instances per set: {args.instances}; seed {args.seed}\n")

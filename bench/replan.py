@@ -219,8 +219,7 @@ def run(sc: Scenario, seed: int, modes: list[str], compare_every: int, planner: 
     # a warm-up on the shift's own first state had compiled for longer than its limit, so
     # its re-routing compiled inside the first re-plan (1.2 s), and without the freeze a
     # full collection (67-69 ms) fell inside a re-plan now and then.
-    warmup.compile_kernels(planner)
-    warmup.freeze_heap()
+    warmup.prepare(planner)
     out: dict = {}
     runs = [(m, p) for m in modes for p in ((penalties or (sc.change_penalty,)) if m == "stable" else (0.0,))]
     for mode, penalty in runs:

@@ -21,11 +21,14 @@ from bench.windows import read_solomon
 from bench.windows import request as solomon_request
 from service.aco.fleet import FleetParams, solve_fleet
 from service.aco.stop import MaxRuntime, MultipleCriteria
+from service.config import Settings
 from service.domain.problem import build_problem
 from service.domain.schemas import PlanRequest
 from service.instances import fleet_request
 from service.planning.fleet import fleet_data
+from service.planning.planner import Planner
 from service.planning.underway import underway
+from service.runtime import warmup
 
 INSTANCES = {
     "fleet 100 cargo / 8 AGVs": lambda: fleet_request(100, 8, 11),
@@ -67,7 +70,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=2.0)
     p.add_argument("--runs", type=int, default=2)
     args = p.parse_args(argv)
-    steps_per_second(fleet_request(30, 3, 0), 0.2)  # compile the kernels first
+    warmup.prepare(Planner(Settings(warmup=False)))  # every kernel before any clock starts
     print(f"\nRuin-and-recreate steps a second, static fleet search of {args.seconds:g} s, best of {args.runs}\n")
     print("| instance | steps / s |")
     print("|---|---|")

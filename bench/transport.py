@@ -105,14 +105,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     planner = Planner(Settings(warmup=False))
-    # Compile as the service does before it reports ready: a time-limited plan alone compiles
-    # only what its search reaches before its deadline (with an empty cache, the first 5 s
-    # plan answered after 8.3 s behind a 300 ms warm-up plan).
-    warmup.compile_kernels(planner)
-    # ... and freeze the heap as it does: unfrozen, a full collection over the ~300,000
-    # objects alive after compiling took 200 ms inside whichever plan triggered it (two
-    # 5 s plans answered after 5.03 s, a 1 s one after 1.18 s).
-    warmup.freeze_heap()
+    # Compile and freeze the heap as the service does before it reports ready: a time-limited
+    # plan alone compiles only what its search reaches before its deadline (with an empty
+    # cache, the first 5 s plan answered after 8.3 s behind a 300 ms warm-up plan), and
+    # unfrozen, a full collection over the ~300,000 objects alive after compiling took 200 ms
+    # inside whichever plan triggered it (two 5 s plans answered after 5.03 s).
+    warmup.prepare(planner)
     rows = []
     for name in args.sets:
         for seed in args.seeds:

@@ -79,3 +79,16 @@ def freeze_heap() -> None:
     what is left out of later collections."""
     gc.collect()
     gc.freeze()
+
+
+def prepare(planner: Planner, neural: bool = False) -> None:
+    """What the service does before it reports ready, for a process that times plans (the
+    benchmarks): every kernel compiled, then the heap frozen. A short timed plan is no
+    substitute: on an empty cache it compiles only what its search reaches before its
+    deadline, and the rest compiles inside the first plans that are timed. On an empty
+    cache, behind a 300 ms fleet plan, a 5 s plan of bench.fleet's one-way family answered
+    after 89 s at 1.33x the cost of later ones, the next after 16 s; behind
+    :func:`compile_kernels`, the first answered after 4.85 s at the cost of the rest."""
+    compile_kernels(planner, neural)
+    freeze_heap()
+
