@@ -8,7 +8,7 @@ import torch
 
 from service.model import features as feats
 from service.model.network import NahacoNet
-from service.model.train import TrainConfig, export
+from service.model.training import TrainConfig, export
 
 
 def tiny_net(seed: int = 0, purpose: str = "route") -> NahacoNet:

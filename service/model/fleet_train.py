@@ -39,7 +39,7 @@ from service.domain.schemas import PlanRequest
 from service.model import features as feats
 from service.model.carl import carl_loss
 from service.model.network import NahacoNet
-from service.model.train import (
+from service.model.training import (
     TrainConfig,
     export,
     fit,

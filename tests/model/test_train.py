@@ -24,7 +24,7 @@ def test_a_tiny_training_run_exports_a_servable_model(tmp_path):
 
 
 def test_promotion_needs_a_validation_at_least_as_good_as_the_default():
-    from service.model.train import promotion
+    from service.model.training import promotion
 
     assert promotion(-0.02, None, None)["promoted"]  # nothing to beat
     assert promotion(-0.02, 3, -0.01)["promoted"] and promotion(-0.01, 3, -0.01)["promoted"]
