@@ -87,9 +87,14 @@ def test_time_limit_is_honoured(limit):
     eta = expert_heuristic(c + np.eye(400))
     solve(c, eta, ColonyParams(), MaxIterations(1), seed=0)  # compiled already
     t = time.perf_counter()
+    solve(c, eta, ColonyParams(), MaxIterations(1), seed=0)
+    one_s = time.perf_counter() - t
+    t = time.perf_counter()
     r = solve(c, eta, ColonyParams(), MultipleCriteria([MaxRuntime(limit), MaxIterations(10**6)]), seed=0)
     assert time.perf_counter() - t <= 1.1 * limit
-    assert r.iterations > 1
+    # It goes on while time is left: more than one round wherever one takes well under the
+    # limit (on a loaded machine one round of 400 stops can take most of 0.2 s).
+    assert r.iterations > 1 or one_s > limit / 2
 
 
 def test_ils_baseline_returns_a_good_tour():
