@@ -91,4 +91,3 @@ def prepare(planner: Planner, neural: bool = False) -> None:
     :func:`compile_kernels`, the first answered after 4.85 s at the cost of the rest."""
     compile_kernels(planner, neural)
     freeze_heap()
-
