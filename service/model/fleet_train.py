@@ -43,6 +43,7 @@ from service.model.training import (
     TrainConfig,
     export,
     fit,
+    loaded_store,
     promotion,
     record_promotion,
     seeded_run,
@@ -357,11 +358,7 @@ def train_fleet(cfg: TrainConfig, store: Path, start: dict | None = None) -> dic
     if cfg.export:
         # Not promoted until judged: a run cut short between the two leaves it unserved.
         folder = export(model, cfg, metrics, store, {"promoted": False})
-        from service.store import ModelStore
-
-        models = ModelStore(store, cfg.name)
-        models.reload()  # with the version just exported
-        decision = judge_fleet(models, cfg.version, cfg.promote)
+        decision = judge_fleet(loaded_store(store, cfg), cfg.version, cfg.promote)  # with the version just exported
         record_promotion(store, cfg.name, cfg.version, decision)
         metrics["promotion"] = decision
         log.info("exported %s (%s)", folder, "promoted" if decision["promoted"] else "not promoted")
