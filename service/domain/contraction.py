@@ -218,7 +218,13 @@ def tree_sums(pred, tail, value, nodes):  # pragma: no cover
     acc = np.empty(n)
     known = np.zeros(n, np.bool_)
     stack = np.empty(n, np.int64)
+    first = np.full(n, -1, np.int64)  # a node's trees are one (dijkstra_places): summed once
     for k in range(s):
+        f = first[nodes[k]]
+        if f >= 0:
+            out[k] = out[f]
+            continue
+        first[nodes[k]] = k
         known[:] = False
         acc[nodes[k]] = 0.0
         known[nodes[k]] = True

@@ -225,7 +225,10 @@ def dijkstra_into(indptr, indices, w, source, target, limit, dist, pred, heap_d,
 def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, targets):  # pragma: no cover
     """From each source: length and congestion along its shortest-path tree to each
     target, (S, T) each, and the tree as the arc into every node, (S, N) int32 (-1 at the
-    source and where no path arrives). Scratch is one row: the peak is the outputs."""
+    source and where no path arrives). Scratch is one row: the peak is the outputs.
+
+    A node that is the source of several rows (cargo that share a bay) is searched once and
+    its rows copied: 332 places on 276 nodes in a re-plan of the shift bench."""
     n = indptr.shape[0] - 1
     s = sources.shape[0]
     t = targets.shape[0]
@@ -238,7 +241,15 @@ def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, tar
     row_pred = np.empty(n, np.int64)
     heap_d = np.empty(indices.shape[0] + 1)
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
+    first = np.full(n, -1, np.int64)  # the first row searched from each node
     for k in range(s):
+        f = first[sources[k]]
+        if f >= 0:
+            length[k] = length[f]
+            con[k] = con[f]
+            pred[k] = pred[f]
+            continue
+        first[sources[k]] = k
         dist[:] = np.inf
         row_len[:] = np.inf
         row_con[:] = np.inf

@@ -171,3 +171,17 @@ def test_a_node_no_path_reaches_sums_to_inf():
     pred = np.array([[-1, 0, 1, -1]], np.int32)  # 0 -> 1 -> 2; 3 unreached
     out = tree_sums(pred, np.array([0, 1]), np.array([1.0, 2.0]), np.array([0, 1, 2, 3]))
     assert out.tolist() == [[0.0, 1.0, 3.0, np.inf]]
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_source_given_twice_gets_the_rows_of_its_own_search(name):
+    """Cargo that share a node share its search: every row is what searching from its source
+    alone gives, bit for bit."""
+    problem = build_problem(PlanRequest.model_validate(CASES[name]))
+    c, nodes = problem.contracted, problem.paths.nodes
+    twice = np.concatenate([nodes[:5], nodes[:3], nodes[5:], nodes[2:4]])
+    both = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, twice, nodes)
+    for k, source in enumerate(twice):
+        alone = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, twice[k:k + 1], nodes)
+        for got, want in zip(both, alone):
+            assert np.array_equal(got[k], want[0])
