@@ -185,3 +185,6 @@ def test_a_source_given_twice_gets_the_rows_of_its_own_search(name):
         alone = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, twice[k:k + 1], nodes)
         for got, want in zip(both, alone):
             assert np.array_equal(got[k], want[0])
+    value = c.congestion + 1.0  # and the sums along those trees, each tree summed once
+    _, summed, pred = dijkstra_places(c.indptr, c.indices, c.weight, c.length, value, twice, twice)
+    assert np.array_equal(tree_sums(pred, c.tail, value, twice), summed)
