@@ -211,14 +211,16 @@ def tree_sums(pred, tail, value, nodes):  # pragma: no cover
 
     Each node's sum is its tree predecessor's plus its arc's, from the source outward, as
     the search that grew the tree summed its figures: the same numbers as searching again
-    on the same weights, in one pass over the tree instead of a search."""
+    on the same weights, in one pass over the tree instead of a search. A node listed twice
+    is summed once and its row copied: ``pred`` holds one tree per node, as
+    :func:`dijkstra_places` gives it."""
     s, n = pred.shape
     t = nodes.shape[0]
     out = np.empty((s, t))
     acc = np.empty(n)
     known = np.zeros(n, np.bool_)
     stack = np.empty(n, np.int64)
-    first = np.full(n, -1, np.int64)  # a node's trees are one (dijkstra_places): summed once
+    first = np.full(n, -1, np.int64)  # the first row summed from each node
     for k in range(s):
         f = first[nodes[k]]
         if f >= 0:
