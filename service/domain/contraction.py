@@ -21,7 +21,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from service.domain.graph import WarehouseGraph, arc_between, dijkstra_into, dijkstra_places, undirected_pairs
+from service.domain.graph import (
+    WarehouseGraph, arc_between, dijkstra_into, dijkstra_places, first_rows, undirected_pairs,
+)
 
 
 @dataclass(frozen=True)
@@ -220,13 +222,11 @@ def tree_sums(pred, tail, value, nodes):  # pragma: no cover
     acc = np.empty(n)
     known = np.zeros(n, np.bool_)
     stack = np.empty(n, np.int64)
-    first = np.full(n, -1, np.int64)  # the first row summed from each node
+    first = first_rows(nodes, n)
     for k in range(s):
-        f = first[nodes[k]]
-        if f >= 0:
-            out[k] = out[f]
+        if first[k] < k:
+            out[k] = out[first[k]]
             continue
-        first[nodes[k]] = k
         known[:] = False
         acc[nodes[k]] = 0.0
         known[nodes[k]] = True

@@ -222,6 +222,19 @@ def dijkstra_into(indptr, indices, w, source, target, limit, dist, pred, heap_d,
 
 
 @nb.njit(cache=True, nogil=True)
+def first_rows(nodes, n):  # pragma: no cover - compiled
+    """Per row k, the first row whose node is ``nodes[k]`` (k itself where it comes first):
+    rows from one node share its search, and later ones copy the first's."""
+    seen = np.full(n, -1, np.int64)
+    out = np.empty(nodes.shape[0], np.int64)
+    for k in range(nodes.shape[0]):
+        if seen[nodes[k]] < 0:
+            seen[nodes[k]] = k
+        out[k] = seen[nodes[k]]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
 def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, targets):  # pragma: no cover
     """From each source: length and congestion along its shortest-path tree to each
     target, (S, T) each, and the tree as the arc into every node, (S, N) int32 (-1 at the
@@ -241,15 +254,13 @@ def dijkstra_places(indptr, indices, w, arc_length, arc_congestion, sources, tar
     row_pred = np.empty(n, np.int64)
     heap_d = np.empty(indices.shape[0] + 1)
     heap_v = np.empty(indices.shape[0] + 1, np.int64)
-    first = np.full(n, -1, np.int64)  # the first row searched from each node
+    first = first_rows(sources, n)
     for k in range(s):
-        f = first[sources[k]]
-        if f >= 0:
-            length[k] = length[f]
-            con[k] = con[f]
-            pred[k] = pred[f]
+        if first[k] < k:
+            length[k] = length[first[k]]
+            con[k] = con[first[k]]
+            pred[k] = pred[first[k]]
             continue
-        first[sources[k]] = k
         dist[:] = np.inf
         row_len[:] = np.inf
         row_con[:] = np.inf

@@ -181,7 +181,7 @@ def test_a_source_given_twice_gets_the_rows_of_its_own_search(name):
     c, nodes = problem.contracted, problem.paths.nodes
     twice = np.concatenate([nodes[:5], nodes[:3], nodes[5:], nodes[2:4]])
     both = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, twice, nodes)
-    for k, source in enumerate(twice):
+    for k in range(len(twice)):
         alone = dijkstra_places(c.indptr, c.indices, c.weight, c.length, c.congestion, twice[k:k + 1], nodes)
         for got, want in zip(both, alone):
             assert np.array_equal(got[k], want[0])
