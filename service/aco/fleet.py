@@ -232,6 +232,11 @@ def solve_fleet(
             t_descent = time.perf_counter()
             descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             t_descent = time.perf_counter() - t_descent
+            # The annealing goes on from the best plan whenever it is better than its own:
+            # on warehouse fleets (45 tuning pairs) this cost 0.35% less on average, on
+            # CVRPLIB X it was a tie (bench/RESULTS.md, "annealing resumes from the best").
+            if _ordered(best) < _ordered(cur):
+                take(data, best, cur)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))
         if observer is not None:
