@@ -3,8 +3,9 @@
 Each iteration the ants build routes vehicle by vehicle on tau * eta^beta (Eq. 2), the
 best of them descend by local search, and a simulated-annealing chain of ruin and
 recreate steps carries the search on from the better of its own state and the
-iteration's best ant. The pheromone evaporates (Eq. 3) and the iteration-best or
-best-so-far plan deposits Q / cost on its arcs (Eq. 4-5), as in the single-tour colony.
+iteration's best ant (with ``resume_from_best``, from the best plan after its descent
+too). The pheromone evaporates (Eq. 3) and the iteration-best or best-so-far plan
+deposits Q / cost on its arcs (Eq. 4-5), as in the single-tour colony.
 Knows nothing of warehouses or HTTP: it takes a :class:`FleetData` and a heuristic.
 """
 
@@ -65,6 +66,13 @@ class FleetParams:
     split_depth: float = 0.01
     t_start: float = 1.5  # annealing temperature at the start, x the mean leg cost (0.6: 0.3 points worse on warehouse fleets)
     t_end: float = 0.01  # ... and at the end of the budget
+    # The annealing goes on from the best plan whenever that is cheaper than its own. The
+    # planner sets it where routes congest each other: there the search runs in short
+    # phases, each on re-priced costs, and the flag cost 0.35% +- 0.19 less on warehouse
+    # fleets (45 tuning pairs at 5 s). On one long search without congestion it bought
+    # nothing: static warehouse costs +0.05% +- 0.15, CVRPLIB X +0.04% +- 0.12. See
+    # bench/RESULTS.md, "The annealing resumes from the best plan".
+    resume_from_best: bool = False
     p_best: float = 0.05
     restart_after: int = 30
 
@@ -232,10 +240,7 @@ def solve_fleet(
             t_descent = time.perf_counter()
             descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             t_descent = time.perf_counter() - t_descent
-            # The annealing goes on from the best plan whenever it is better than its own:
-            # on warehouse fleets (45 tuning pairs) this cost 0.35% less on average, on
-            # CVRPLIB X it was a tie (bench/RESULTS.md, "annealing resumes from the best").
-            if _ordered(best) < _ordered(cur):
+            if params.resume_from_best and _ordered(best) < _ordered(cur):
                 take(data, best, cur)
         stale = 0 if _ordered(best) < before else stale + 1
         history.append(float(plan_cost(best)))

@@ -308,6 +308,7 @@ class Planner:
             local_search=o.local_search,
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
+            resume_from_best=congests,
         )
 
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:

@@ -59,12 +59,14 @@ def _brute_force(cost, demand, capacity=10, vehicles=3):
     return best
 
 
+@pytest.mark.parametrize("resume_from_best", [False, True])
 @pytest.mark.parametrize("asymmetric", [False, True])
 @pytest.mark.parametrize("seed", [1, 2])
-def test_optimal_on_tiny_cvrp(seed, asymmetric):
+def test_optimal_on_tiny_cvrp(seed, asymmetric, resume_from_best):
     """Seven customers, three vehicles of capacity 10: the brute-force optimum."""
     data, cost, demand = _cvrp(seed, asymmetric=asymmetric)
-    res = solve_fleet(data, expert_heuristic(cost + np.eye(len(cost))), FleetParams(chain=200), MaxIterations(20), seed=1)
+    params = FleetParams(chain=200, resume_from_best=resume_from_best)
+    res = solve_fleet(data, expert_heuristic(cost + np.eye(len(cost))), params, MaxIterations(20), seed=1)
     assert res.cost == pytest.approx(_brute_force(cost, demand), rel=1e-9)
     assert not res.unserved
     assert 0 < res.annealing < res.runtime  # what a planner's phases weigh their overhead by
