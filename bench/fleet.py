@@ -34,6 +34,7 @@ aisles, 8-30 AGVs), each at its report seeds. Per instance:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import platform
 import re
@@ -283,46 +284,50 @@ def _service(planner: Planner, body: dict, problem, **cost_model) -> tuple[list[
 def bench_warehouse(args: argparse.Namespace) -> None:
     planner = Planner(Settings(warmup=False))
     warmup.prepare(planner)  # before any clock starts, as the service does before it reports ready
-    solver = {"time_limit_ms": int(args.seconds * 1000), "seed": args.seed}
-    if args.no_stop:
-        solver["stop_when_converged"] = False
     rows = []
-    for name in args.sets:
-        for seed in args.seeds:
-            body = family_request(name, seed, solver=solver)
-            req = PlanRequest.model_validate(body)
-            problem = build_problem(req)
-            limits = [np.inf if a.max_distance is None else a.max_distance for a in req.agvs]
-            t = time.perf_counter()
-            blind = blind_pyvrp(body, args.blind_seconds, args.seed)
-            blind_t = time.perf_counter() - t
-            t = time.perf_counter()
-            _, best_response, _ = rerouted(problem, req, blind, limits, rounds=args.reroute_rounds)
-            reroute_t = time.perf_counter() - t
-            t = time.perf_counter()
-            equal = blind_pyvrp(body, args.seconds, args.seed)
-            equal_t = time.perf_counter() - t
-            static, static_t, static_info = _service(planner, body, problem, agv_traffic=0.0)
-            # The service's routes as it reports them: legs re-routed around the others' flow.
-            resp = planner.plan(req)
-            if resp.unassigned:
-                raise RuntimeError(f"{name}/{seed}: {len(resp.unassigned)} cargo unassigned")
-            nostop = planner.plan(PlanRequest.model_validate(
-                dict(body, solver={**body["solver"], "stop_when_converged": False})))
-            row = {
-                "set": name, "seed": seed, "n": len(req.cargo), "agvs": len(req.agvs),
-                "pyvrp-blind": _score(problem, req, blind, blind_t),
-                "pyvrp-reroute": _score(problem, req, best_response, blind_t + reroute_t),
-                "pyvrp-equal": _score(problem, req, equal, equal_t),
-                "service-static": {**_score(problem, req, static, static_t), **static_info},
-                "service": {"cost": resp.totals.cost, "induced": resp.totals.induced_congestion,
-                            "lift_util": _reported_lift_util(problem, req, resp),
-                            "seconds": resp.solver.elapsed_ms / 1000, "stopped_by": resp.solver.stopped_by},
-                "service-nostop": {"cost": nostop.totals.cost, "seconds": nostop.solver.elapsed_ms / 1000},
-                "induced-floor": induced_floor(problem, req),
-            }
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    for name, seed, run in itertools.product(args.sets, args.seeds, range(args.runs)):
+        # Each run seeds both solvers anew (solver seed args.seed + run): one run of either
+        # spreads by about 0.3% on these families, so a family's ratio over five seeds
+        # reads to about 0.2% from one run each (bench/RESULTS.md, sparse-k8's basins).
+        solver_seed = args.seed + run
+        solver = {"time_limit_ms": int(args.seconds * 1000), "seed": solver_seed}
+        if args.no_stop:
+            solver["stop_when_converged"] = False
+        body = family_request(name, seed, solver=solver)
+        req = PlanRequest.model_validate(body)
+        problem = build_problem(req)
+        limits = [np.inf if a.max_distance is None else a.max_distance for a in req.agvs]
+        t = time.perf_counter()
+        blind = blind_pyvrp(body, args.blind_seconds, solver_seed)
+        blind_t = time.perf_counter() - t
+        t = time.perf_counter()
+        _, best_response, _ = rerouted(problem, req, blind, limits, rounds=args.reroute_rounds)
+        reroute_t = time.perf_counter() - t
+        t = time.perf_counter()
+        equal = blind_pyvrp(body, args.seconds, solver_seed)
+        equal_t = time.perf_counter() - t
+        static, static_t, static_info = _service(planner, body, problem, agv_traffic=0.0)
+        # The service's routes as it reports them: legs re-routed around the others' flow.
+        resp = planner.plan(req)
+        if resp.unassigned:
+            raise RuntimeError(f"{name}/{seed}: {len(resp.unassigned)} cargo unassigned")
+        nostop = planner.plan(PlanRequest.model_validate(
+            dict(body, solver={**body["solver"], "stop_when_converged": False})))
+        row = {
+            "set": name, "seed": seed, "run": run, "solver_seed": solver_seed, "n": len(req.cargo),
+            "agvs": len(req.agvs),
+            "pyvrp-blind": _score(problem, req, blind, blind_t),
+            "pyvrp-reroute": _score(problem, req, best_response, blind_t + reroute_t),
+            "pyvrp-equal": _score(problem, req, equal, equal_t),
+            "service-static": {**_score(problem, req, static, static_t), **static_info},
+            "service": {"cost": resp.totals.cost, "induced": resp.totals.induced_congestion,
+                        "lift_util": _reported_lift_util(problem, req, resp),
+                        "seconds": resp.solver.elapsed_ms / 1000, "stopped_by": resp.solver.stopped_by},
+            "service-nostop": {"cost": nostop.totals.cost, "seconds": nostop.solver.elapsed_ms / 1000},
+            "induced-floor": induced_floor(problem, req),
+        }
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     _print_warehouse(rows, args)
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": platform.processor() or platform.machine(),
@@ -340,7 +345,8 @@ def _reported_lift_util(problem, req: PlanRequest, resp) -> float:
 
 
 def _print_warehouse(rows: list[dict], args: argparse.Namespace) -> None:
-    print(f"\nWarehouse fleet families, {len(args.seeds)} seeds each, service {args.seconds:g} s"
+    print(f"\nWarehouse fleet families, {len(args.seeds)} seeds x {args.runs} run(s) each (the mean of the "
+          f"runs' ratios), service {args.seconds:g} s"
           f"{' (stop off)' if args.no_stop else ''}; PyVRP congestion-blind {args.blind_seconds:g} s, "
           f"re-routed by best response; all scored with the congestion between routes\n")
     print("| family | static: service / PyVRP, both %g s | total: service / PyVRP-blind %g s | "
@@ -396,7 +402,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--reroute-rounds", type=int, default=REROUTE_ROUNDS,
                    help="best-response sweeps over PyVRP's legs (default: as many as the service's)")
     p.add_argument("--no-stop", action="store_true", help="the service with stop_when_converged false")
-    p.add_argument("--seed", type=int, default=1, help="solver seed")
+    p.add_argument("--seed", type=int, default=1, help="solver seed (of the first run)")
+    p.add_argument("--runs", type=int, default=1,
+                   help="runs of every solver per instance, run k seeding them with --seed + k")
     p.add_argument("--json")
     p.set_defaults(func=bench_warehouse)
     args = parser.parse_args(argv)
