@@ -4,6 +4,7 @@
     python -m bench.fleet cvrp --seconds 5 --names X-n101-k25 X-n251-k28
     python -m bench.fleet warehouse --seconds 5 --blind-seconds 30       # report seeds
     python -m bench.fleet warehouse --seeds 1 2 3 --sets hot-k16          # tuning seeds
+    python -m bench.fleet warehouse --runs 2     # every solver twice per instance (seeds 1, 2)
 
 ``cvrp``: each X instance (rounded euclidean distances, as the best-known solutions are
 costed) goes through the service's planner as a matrix-metric fleet request with
@@ -29,6 +30,9 @@ aisles, 8-30 AGVs), each at its report seeds. Per instance:
 - a floor on the induced congestion no feasible plan goes below (:mod:`bench.induced_floor`:
   the depot's edge, the lifts and rings around the depot, each crossed by at least as many
   routes as the cargo beyond it needs).
+
+With ``--runs N`` every instance is planned N times by every solver (run k seeds them with
+``--seed`` + k), and each family's figure is the mean of its runs' ratios.
 """
 
 from __future__ import annotations
