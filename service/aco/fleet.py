@@ -19,6 +19,7 @@ import numpy as np
 
 from service.aco.colony import _normalise_eta
 from service.aco.matrix import best_k_into, sorted_columns
+from service.aco.pool import RoutePool
 from service.aco.route_search import (
     construct, drop_late_orders, insert_unserved, local_search, order_descent, ruin_recreate,
 )
@@ -75,6 +76,13 @@ class FleetParams:
     resume_from_best: bool = False
     p_best: float = 0.05
     restart_after: int = 30
+    # The cheapest plan of the routes the annealing has held (a set-partitioning model over
+    # a route pool, service.aco.pool), solved once a cooling is this far along its schedule;
+    # the annealing goes on from it. The model may take this share of the search's time so far.
+    route_pool: bool = True
+    pool_at: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+    pool_share: float = 0.1
+    pool_within: float = 0.02  # routes of plans this much (relative) above the best enter the model
 
     def __post_init__(self) -> None:
         if self.n_ants < 1:
@@ -204,6 +212,8 @@ def solve_fleet(
         insert_unserved(data, best, scratch, custs)
         take(data, best, cur)
         have_best = True
+    pool = RoutePool(data) if params.route_pool and params.local_search and params.chain > 0 else None
+    marks = _Marks(params.pool_at)
     stale = iteration = 0
     pace = _Pace()
     t_descent = 0.0  # the best plan's last descent
@@ -236,10 +246,17 @@ def solve_fleet(
             # the chain grows so that the ants keep a bounded share of the time.
             steps = params.chain if not timed_chain else \
                 max(params.chain, pace.steps_in(t_ants * (1.0 - params.ant_share) / params.ant_share))
-            _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
+            _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace, pool, timed_chain)
             t_descent = time.perf_counter()
             descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             t_descent = time.perf_counter() - t_descent
+            if pool is not None and marks.due(schedule()):
+                # A search bounded by iterations solves its model to a bound on nodes instead
+                # of a clock, so that its plan is the same on any machine.
+                seconds = min(0.5 * remaining(stop), params.pool_share * (time.perf_counter() - pool.born)
+                              - pool.spent) if timed_chain else np.inf
+                if _from_pool(data, pool, best, custs, seconds, params.pool_within):
+                    take(data, best, cur)
             if params.resume_from_best and _ordered(best) < _ordered(cur):
                 take(data, best, cur)
         stale = 0 if _ordered(best) < before else stale + 1
@@ -254,7 +271,7 @@ def solve_fleet(
                 # but the best plan's descent (a round of a 200 ms re-plan takes 50 ms).
                 steps = pace.steps_in(remaining(stop) - t_descent)
                 if steps > 0:
-                    _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace)
+                    _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace, pool, timed_chain)
                     descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             break
 
@@ -295,6 +312,7 @@ def _kept_if_better(descend, save: Sol):
 # Wall time one chunk of the annealing chain may take: between chunks the stopping
 # criterion's progress is read, so a chain never runs far past the time limit.
 _CHUNK_SECONDS = 0.01
+_FIXED_CHUNK = 512  # steps, where the chunks are not timed
 
 
 class _Pace:
@@ -308,12 +326,55 @@ class _Pace:
         return int(seconds / self.step_time) if self.step_time > 0 else 0
 
 
+class _Marks:
+    """When the pool's plan is due: as the schedule passes each mark, again in every cooling."""
+
+    def __init__(self, at: tuple[float, ...]) -> None:
+        self.at, self.next, self.last = at, 0, 0.0
+
+    def due(self, progress: float) -> bool:
+        if progress < self.last:  # a new cooling
+            self.next = 0
+        self.last = progress
+        passed = self.next
+        while self.next < len(self.at) and progress >= self.at[self.next]:
+            self.next += 1
+        return self.next > passed
+
+
+# A model is not worth starting with less time than this: its root LP alone took 40-60 ms
+# at 1,000-2,500 routes.
+_POOL_MIN_SECONDS = 0.02
+
+
+def _from_pool(data: FleetData, pool: RoutePool, best: Sol, custs: np.ndarray, seconds: float,
+               within: float) -> bool:
+    """Replace ``best`` by the cheapest plan of pool routes where that is cheaper; whether
+    it was. Only a plan that serves every customer is a partition of them."""
+    if (best.route[custs] < 0).any() or seconds < _POOL_MIN_SECONDS:
+        return False
+    routes = get_routes(data, best)
+    pool.add_routes(best, routes)
+    plan = pool.best_plan(routes, seconds, within)
+    if plan is None:
+        return False
+    trial = new_sol(data)
+    set_routes(data, trial, plan)
+    if _ordered(trial) >= _ordered(best):
+        return False
+    copy_sol(trial, best)
+    return True
+
+
 def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParams, schedule, stop, rng,
-            pace: _Pace) -> None:
-    """``chain`` ruin-and-recreate steps in timed chunks, cooling with progress.
+            pace: _Pace, pool: RoutePool | None = None, timed: bool = True) -> None:
+    """``chain`` ruin-and-recreate steps in timed chunks, cooling with progress; after each,
+    ``pool`` takes the plan's routes.
 
     The chunks share one random stream and the temperature follows ``schedule``, so
-    where the chunks fall changes nothing when the schedule counts iterations."""
+    where the chunks fall changes nothing when the schedule counts iterations; but the
+    pool's routes do, so a search that is not ``timed`` (bounded by iterations, the same
+    on any machine) runs chunks of a fixed length."""
     legs_per_route = len(custs) + max(1, int((best.rlen > 0).sum()))
     mean_leg = max(float(plan_cost(best)), 1e-12) / legs_per_route
     t0, t1 = params.t_start * mean_leg, max(params.t_end * mean_leg, 1e-12)
@@ -335,9 +396,11 @@ def _anneal(data, cur, best, scratch, adj, custs, chain: int, params: FleetParam
         took = time.perf_counter() - t
         pace.step_time = took / steps
         pace.seconds += took
-        chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(pace.step_time, 1e-7))))
+        chunk = int(min(4096, max(8, _CHUNK_SECONDS / max(pace.step_time, 1e-7)))) if timed else _FIXED_CHUNK
         done += steps
         count_work(stop, steps)
+        if pool is not None:
+            pool.add(cur, float(plan_cost(best)))
 
 
 def _deposit(tau: np.ndarray, data: FleetData, s: Sol, amount: float) -> None:

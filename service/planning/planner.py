@@ -309,6 +309,12 @@ class Planner:
             candidates=self.settings.candidates,
             beta=beta if beta is not None else FleetParams.beta,
             resume_from_best=congests,
+            # The route pool where it was measured to pay (bench/RESULTS.md, "A route pool"): on
+            # static warehouse costs and CVRPLIB X. Where routes congest each other the search
+            # runs in phases on new prices, and a pool shared by them found no cheaper plan
+            # (+0.06% +- 0.34, 30 tuning pairs at 5 s, against -0.24% +- 0.25 static); windows
+            # and transport orders were not measured.
+            route_pool=not (congests or data.timed[0] or data.paired[0]),
         )
 
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:
