@@ -26,8 +26,9 @@ import numpy as np
 
 from service.aco.routes import FleetData, Sol
 
-# A model of this many routes solves in 0.05-0.5 s on warehouse fleets of 200-400 cargo;
-# past it, new routes are not kept (a known route's cheaper order still is).
+# Routes the pool holds at most. A full pool drops the half seen in the worst plans: a 10 s
+# search of 300-500 customers filled it (CVRPLIB X), with routes from its hot start that no
+# model within 2% of the best takes.
 MAX_ROUTES = 20_000
 # Branch-and-bound nodes a model without a clock may take.
 _NODES = 200
@@ -97,7 +98,7 @@ class RoutePool:
         j = self._col.get(key)
         if j is None:
             if len(self.cost) >= MAX_ROUTES:
-                return
+                self._drop_worst_half()
             self._col[key] = len(self.cost)
             self.cost.append(cost)
             self.excess.append(excess)
@@ -109,6 +110,14 @@ class RoutePool:
                 self.routes[j] = stops.copy()
             self.excess[j] = min(self.excess[j], excess)
 
+    def _drop_worst_half(self) -> None:
+        keep = np.sort(np.argsort(np.asarray(self.excess), kind="stable")[: len(self.excess) // 2])
+        self.cost = [self.cost[j] for j in keep]
+        self.excess = [self.excess[j] for j in keep]
+        self.routes = [self.routes[j] for j in keep]
+        self.route_cls = [self.route_cls[j] for j in keep]
+        self._col = {(c, self._key(stops)): i for i, (c, stops) in enumerate(zip(self.route_cls, self.routes))}
+
     def best_plan(self, incumbent: list[list[int]], seconds: float, within: float) -> list[list[int]] | None:
         """The cheapest plan of pool routes that serves every customer once, as routes per
         vehicle, where it is cheaper than ``incumbent`` (whose routes must be in the pool
@@ -119,7 +128,10 @@ class RoutePool:
         Only routes seen in a plan at most ``within`` (relative) above the best plan then
         enter the model: a whole pool of 1,000-3,000 warehouse routes took 0.3-4 s to
         solve, the routes within 2% 0.01-0.2 s (bench/RESULTS.md)."""
-        inc = [self._col[(int(self.cls[r]), self._key(np.asarray(stops)))] for r, stops in enumerate(incumbent) if stops]
+        inc = [self._col.get((int(self.cls[r]), self._key(np.asarray(stops)))) for r, stops in enumerate(incumbent)
+               if stops]
+        if None in inc:  # an incumbent's route the pool no longer holds (it never is, in solve_fleet)
+            return None
         cols = np.union1d(np.flatnonzero(np.asarray(self.excess) <= within), inc)
         n_c, n_r = len(self.custs), len(cols)
         row = np.full(self.custs.max() + 1, -1, np.int64)

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from service.aco import MaxIterations
 from service.aco.fleet import FleetParams, solve_fleet
+from service.aco import pool as pool_module
 from service.aco.pool import RoutePool
 from service.aco.routes import make_data, new_sol, plan_cost, set_routes
 
@@ -82,6 +83,23 @@ def test_a_route_goes_only_to_a_vehicle_of_the_class_it_was_driven_by():
     # one vehicle.
     pool = _pooled(data, incumbent, [[1, 2], [3]], [[3, 4], [1]])
     assert pool.best_plan(incumbent, 1.0, within=np.inf) is None
+
+
+def test_a_full_pool_drops_the_routes_of_its_worst_plans_and_keeps_the_best(monkeypatch):
+    monkeypatch.setattr(pool_module, "MAX_ROUTES", 4)
+    data = _line(np.array([2.0, 2.0, 2.0]), n=6)
+    pool = RoutePool(data)
+    plans = ([[1, 5], [3, 4], [2, 6]], [[5, 6], [1, 3], [2, 4]], [[1, 2], [3, 5], [4, 6]])
+    for excess, plan in zip((0.3, 0.2, 0.0), plans):
+        s = new_sol(data)
+        set_routes(data, s, plan)
+        for r, stops in enumerate(plan):
+            pool._put(int(pool.cls[r]), pool._key(np.asarray(stops)), np.asarray(stops, np.int32),
+                      float(s.rcost[r]), excess)
+    # Each time it was full the pool kept the half of lowest excess: the last plan's routes.
+    assert len(pool) == 3 and max(pool.excess) == 0.0
+    incumbent = plans[2]
+    assert pool.best_plan(incumbent, 1.0, within=np.inf) is None  # found, and nothing beats it
 
 
 def test_vehicles_that_are_not_alike_are_classes_of_their_own():
