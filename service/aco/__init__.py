@@ -1,4 +1,5 @@
-"""Batched ACO (Eq. 2-5) with compiled local search. Pure numerics: numpy and numba only."""
+"""Batched ACO (Eq. 2-5) with compiled local search. Pure numerics: numpy and numba, and HiGHS for
+the fleet search's route pool."""
 
 from service.aco.colony import ColonyParams, Result, solve, solve_ils, symmetric_costs
 from service.aco.stop import (

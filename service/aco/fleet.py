@@ -271,7 +271,8 @@ def solve_fleet(
                 # but the best plan's descent (a round of a 200 ms re-plan takes 50 ms).
                 steps = pace.steps_in(remaining(stop) - t_descent)
                 if steps > 0:
-                    _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace, pool, timed_chain)
+                    _anneal(data, cur, best, scratch, adj, custs, steps, params, schedule, stop, rng, pace, pool,
+                            timed_chain)
                     descend(data, best, scratch, nbr, rng.permutation(custs).astype(np.int32), 50)
             break
 
