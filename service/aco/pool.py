@@ -128,10 +128,12 @@ class RoutePool:
         Only routes seen in a plan at most ``within`` (relative) above the best plan then
         enter the model: a whole pool of 1,000-3,000 warehouse routes took 0.3-4 s to
         solve, the routes within 2% 0.01-0.2 s (bench/RESULTS.md)."""
-        inc = [self._col.get((int(self.cls[r]), self._key(np.asarray(stops)))) for r, stops in enumerate(incumbent)
-               if stops]
-        if None in inc:  # an incumbent's route the pool no longer holds (it never is, in solve_fleet)
+        # Each vehicle's incumbent route as a column (-1: it has none).
+        held = [self._col.get((int(self.cls[r]), self._key(np.asarray(stops))), None) if stops else -1
+                for r, stops in enumerate(incumbent)]
+        if None in held:  # an incumbent's route the pool no longer holds (it never is, in solve_fleet)
             return None
+        inc = [j for j in held if j >= 0]
         cols = np.union1d(np.flatnonzero(np.asarray(self.excess) <= within), inc)
         n_c, n_r = len(self.custs), len(cols)
         row = np.full(self.custs.max() + 1, -1, np.int64)
@@ -184,8 +186,7 @@ class RoutePool:
         chosen = set(cols[x > 0.5].tolist())
         out: list[list[int]] = [[] for _ in self.cls]
         free: dict[int, list[int]] = {}
-        for r, stops in enumerate(incumbent):
-            j = self._col[(int(self.cls[r]), self._key(np.asarray(stops)))] if stops else -1
+        for r, j in enumerate(held):
             if j in chosen:
                 out[r] = self.routes[j].tolist()
                 chosen.discard(j)

@@ -36,6 +36,15 @@ def _pooled(data, *plans):
     return pool
 
 
+def _put_plan(pool, data, plan, excess: float) -> None:
+    """A plan's routes into ``pool`` as if seen ``excess`` above the best plan then."""
+    s = new_sol(data)
+    set_routes(data, s, plan)
+    for r, stops in enumerate(plan):
+        pool._put(int(pool.cls[r]), pool._key(np.asarray(stops)), np.asarray(stops, np.int32), float(s.rcost[r]),
+                  excess)
+
+
 def _cost(data, plan) -> float:
     s = new_sol(data)
     set_routes(data, s, plan)
@@ -63,11 +72,7 @@ def test_routes_seen_far_above_the_best_plan_stay_out_of_the_model():
     a, b = [[1, 3], [2, 4]], [[1, 2], [3, 4]]
     pool = RoutePool(data)
     for plan, excess in ((a, 0.0), (b, 0.5)):
-        s = new_sol(data)
-        set_routes(data, s, plan)
-        for r, stops in enumerate(plan):
-            pool._put(int(pool.cls[r]), pool._key(np.asarray(stops)), np.asarray(stops, np.int32),
-                      float(s.rcost[r]), excess)
+        _put_plan(pool, data, plan, excess)
     assert pool.best_plan(a, 1.0, within=0.1) is None
     assert pool.best_plan(a, 1.0, within=0.6) is not None
 
@@ -91,11 +96,7 @@ def test_a_full_pool_drops_the_routes_of_its_worst_plans_and_keeps_the_best(monk
     pool = RoutePool(data)
     plans = ([[1, 5], [3, 4], [2, 6]], [[5, 6], [1, 3], [2, 4]], [[1, 2], [3, 5], [4, 6]])
     for excess, plan in zip((0.3, 0.2, 0.0), plans):
-        s = new_sol(data)
-        set_routes(data, s, plan)
-        for r, stops in enumerate(plan):
-            pool._put(int(pool.cls[r]), pool._key(np.asarray(stops)), np.asarray(stops, np.int32),
-                      float(s.rcost[r]), excess)
+        _put_plan(pool, data, plan, excess)
     # Each time it was full the pool kept the half of lowest excess: the last plan's routes.
     assert len(pool) == 3 and max(pool.excess) == 0.0
     incumbent = plans[2]
