@@ -397,6 +397,33 @@ def test_the_annealing_resumes_from_the_best_plan_only_where_routes_congest(plan
     assert seen and set(seen) == {resumes}
 
 
+@pytest.mark.parametrize("agv_traffic", [None, 0.0])
+def test_the_route_pool_runs_where_route_costs_are_static(planner, monkeypatch, agv_traffic):
+    """The pool's model is exact where a route's cost is its own: a search without congestion
+    keeps one throughout; one whose routes congest each other only in its first phase, on
+    static costs, with its model due inside that phase's share."""
+    import service.planning.planner as planner_module
+
+    seen = []
+    solve = planner_module.solve_fleet
+
+    def spy(data, eta, params, *args, **kwargs):
+        seen.append((params.route_pool, params.pool_at))
+        return solve(data, eta, params, *args, **kwargs)
+
+    monkeypatch.setattr(planner_module, "solve_fleet", spy)
+    body = fleet_request(30, 3, 3, solver={"iterations": 3, "seed": 2})
+    if agv_traffic is not None:
+        body["cost_model"] = {**body.get("cost_model", {}), "agv_traffic": agv_traffic}
+    plan(planner, body)
+    pools = [p for p, _ in seen]
+    if agv_traffic is None:  # phases: the first on static costs, the model due inside its share
+        assert len(pools) > 1 and pools[0] and not any(pools[1:])
+        assert max(seen[0][1]) < planner_module._FLEET_PRICE_AT[0]
+    else:
+        assert pools == [True]
+
+
 def test_the_report_reserve_counts_the_legs_and_edge_records_of_moving_routes():
     """report_seconds: twice 25 us a leg and 3.6 us an edge record, over the routes that
     move; an idle AGV's route writes nothing."""
