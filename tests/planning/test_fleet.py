@@ -374,27 +374,39 @@ def test_a_seeded_fleet_plan_bounded_by_iterations_does_not_depend_on_the_clock(
     assert again["totals"]["cost"] == first["totals"]["cost"]
 
 
-@pytest.mark.parametrize("agv_traffic, resumes", [(None, True), (0.0, False)])
-def test_the_annealing_resumes_from_the_best_plan_only_where_routes_congest(planner, monkeypatch,
-                                                                             agv_traffic, resumes):
-    """Where routes congest each other the search runs in short phases on re-priced costs,
-    and there the annealing goes on from the best plan when it is cheaper (measured 0.35%
-    cheaper on warehouse fleets); one long search without congestion keeps its own walk."""
+def fleet_params_of_each_solve(monkeypatch) -> list:
+    """The FleetParams of every solve_fleet call the planner makes (one per phase)."""
     import service.planning.planner as planner_module
 
     seen = []
     solve = planner_module.solve_fleet
 
     def spy(data, eta, params, *args, **kwargs):
-        seen.append(params.resume_from_best)
+        seen.append(params)
         return solve(data, eta, params, *args, **kwargs)
 
     monkeypatch.setattr(planner_module, "solve_fleet", spy)
+    return seen
+
+
+def small_fleet_body(agv_traffic: float | None) -> dict:
+    """A 30-cargo, 3-AGV request bounded by iterations; agv_traffic 0 keeps routes from
+    congesting each other (None: the default cost model, where they do)."""
     body = fleet_request(30, 3, 3, solver={"iterations": 3, "seed": 2})
     if agv_traffic is not None:
         body["cost_model"] = {**body.get("cost_model", {}), "agv_traffic": agv_traffic}
-    plan(planner, body)
-    assert seen and set(seen) == {resumes}
+    return body
+
+
+@pytest.mark.parametrize("agv_traffic, resumes", [(None, True), (0.0, False)])
+def test_the_annealing_resumes_from_the_best_plan_only_where_routes_congest(planner, monkeypatch,
+                                                                             agv_traffic, resumes):
+    """Where routes congest each other the search runs in short phases on re-priced costs,
+    and there the annealing goes on from the best plan when it is cheaper (measured 0.35%
+    cheaper on warehouse fleets); one long search without congestion keeps its own walk."""
+    seen = fleet_params_of_each_solve(monkeypatch)
+    plan(planner, small_fleet_body(agv_traffic))
+    assert seen and {p.resume_from_best for p in seen} == {resumes}
 
 
 @pytest.mark.parametrize("agv_traffic", [None, 0.0])
@@ -404,22 +416,12 @@ def test_the_route_pool_runs_where_route_costs_are_static(planner, monkeypatch, 
     static costs, with its model due inside that phase's share."""
     import service.planning.planner as planner_module
 
-    seen = []
-    solve = planner_module.solve_fleet
-
-    def spy(data, eta, params, *args, **kwargs):
-        seen.append((params.route_pool, params.pool_at))
-        return solve(data, eta, params, *args, **kwargs)
-
-    monkeypatch.setattr(planner_module, "solve_fleet", spy)
-    body = fleet_request(30, 3, 3, solver={"iterations": 3, "seed": 2})
-    if agv_traffic is not None:
-        body["cost_model"] = {**body.get("cost_model", {}), "agv_traffic": agv_traffic}
-    plan(planner, body)
-    pools = [p for p, _ in seen]
+    seen = fleet_params_of_each_solve(monkeypatch)
+    plan(planner, small_fleet_body(agv_traffic))
+    pools = [p.route_pool for p in seen]
     if agv_traffic is None:  # phases: the first on static costs, the model due inside its share
         assert len(pools) > 1 and pools[0] and not any(pools[1:])
-        assert max(seen[0][1]) < planner_module._FLEET_PRICE_AT[0]
+        assert max(seen[0].pool_at) < planner_module._FLEET_PRICE_AT[0]
     else:
         assert pools == [True]
 
