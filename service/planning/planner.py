@@ -12,7 +12,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
@@ -74,11 +74,6 @@ _FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 # ms (about 15 ms a phase besides 3-5 ms of annealing). On the backlog states of bench.replan's
 # tuning seeds (26, 200 ms), 0 / 1 / 2 / 4: 1.0021 / 0.9985 / 1.0002 / 1.0018 of the 5 s plans.
 _PHASE_OVERHEAD_SHARE = 1.0
-# Where in its share the first phase of such a search (static costs, on which a route's cost
-# is its own) solves the route pool's model; its later phases, each on new prices, keep no
-# pool. On the tuning seeds (60 pairs at 5 s) the congested plans cost -0.04% +- 0.15 with
-# it, sparse-k8's -0.29% +- 0.14 (11 of 12 cheaper): bench/RESULTS.md, "A route pool".
-_FIRST_PHASE_POOL_AT = (0.6, 0.8, 0.95)
 
 
 def _first_cooling(stop: MultipleCriteria, schedule: Callable[[], float]) -> Callable[[], float]:
@@ -308,7 +303,6 @@ class Planner:
         moving = underway(problem, request)
         data, unassigned = fleet.fleet_data(problem, request, moving)
         o = request.solver
-        static_pool = not (data.timed[0] or data.paired[0])
         params = FleetParams(
             n_ants=o.ants or FleetParams.n_ants,
             local_search=o.local_search,
@@ -318,10 +312,11 @@ class Planner:
             # The route pool where it was measured to pay (bench/RESULTS.md, "A route pool"): on
             # static warehouse costs and CVRPLIB X. Where routes congest each other the search
             # runs in phases on new prices, and a pool shared by them found no cheaper plan
-            # (+0.06% +- 0.34, 30 tuning pairs at 5 s, against -0.24% +- 0.25 static): there
-            # only the first phase, on static costs, keeps one. With windows or transport
-            # orders it tied (tuning instances of Solomon and Li & Lim): off.
-            route_pool=static_pool and not congests,
+            # (+0.06% +- 0.34, 30 tuning pairs at 5 s, against -0.24% +- 0.25 static), nor did one
+            # in the first phase alone, on static costs (-0.04% +- 0.15 tuning, +0.07% +- 0.17
+            # report seeds). With windows or transport orders it tied on tuning instances of
+            # Solomon and Li & Lim.
+            route_pool=not (congests or data.timed[0] or data.paired[0]),
         )
 
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:
@@ -406,11 +401,8 @@ class Planner:
                 for c in stop.criteria:
                     if isinstance(c, Coolings):
                         c.rebase()
-            phase_params = params
-            if phase == 0 and congests and static_pool and until is not None:
-                phase_params = replace(params, route_pool=True, pool_at=tuple(until * a for a in _FIRST_PHASE_POOL_AT))
             phase_began = time.perf_counter()
-            result = solve_fleet(data if phase == 0 else prices.data(data), eta, phase_params, phase_stop,
+            result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
                                  seed=seed + phase, schedule=schedule,
                                  observer=observe if heard is not None else None, initial=plans,
                                  timed_chain=not by_iterations)

@@ -410,18 +410,15 @@ def test_the_annealing_resumes_from_the_best_plan_only_where_routes_congest(plan
 
 
 @pytest.mark.parametrize("agv_traffic", [None, 0.0])
-def test_the_route_pool_runs_where_route_costs_are_static(planner, monkeypatch, agv_traffic):
+def test_the_route_pool_runs_only_where_routes_do_not_congest_each_other(planner, monkeypatch, agv_traffic):
     """The pool's model is exact where a route's cost is its own: a search without congestion
-    keeps one throughout; one whose routes congest each other only in its first phase, on
-    static costs, with its model due inside that phase's share."""
-    import service.planning.planner as planner_module
-
+    keeps one; one whose phases re-price the legs keeps none (a pool there bought nothing,
+    bench/RESULTS.md)."""
     seen = fleet_params_of_each_solve(monkeypatch)
     plan(planner, small_fleet_body(agv_traffic))
     pools = [p.route_pool for p in seen]
-    if agv_traffic is None:  # phases: the first on static costs, the model due inside its share
-        assert len(pools) > 1 and pools[0] and not any(pools[1:])
-        assert max(seen[0].pool_at) < planner_module._FLEET_PRICE_AT[0]
+    if agv_traffic is None:
+        assert len(pools) > 1 and not any(pools)
     else:
         assert pools == [True]
 
