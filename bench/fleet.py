@@ -305,7 +305,7 @@ def bench_warehouse(args: argparse.Namespace) -> None:
         blind = blind_pyvrp(body, args.blind_seconds, solver_seed)
         blind_t = time.perf_counter() - t
         t = time.perf_counter()
-        _, best_response, _, _ = rerouted(problem, req, blind, limits, rounds=args.reroute_rounds)
+        _, best_response, _ = rerouted(problem, req, blind, limits, rounds=args.reroute_rounds)
         reroute_t = time.perf_counter() - t
         t = time.perf_counter()
         equal = blind_pyvrp(body, args.seconds, solver_seed)

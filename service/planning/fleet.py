@@ -311,13 +311,6 @@ def legs_cost(problem: Problem, request: PlanRequest, routes: list[PlannedRoute]
     """The plan's cost (DESIGN.md) with its legs on the given super-arcs: each leg's handling
     along its path plus its congestion, plus the induced congestion
     sum_e w_e (F_e^2 - sum_r f_re^2), as the report computes them."""
-    return sum(legs_cost_parts(problem, request, routes, legs))
-
-
-def legs_cost_parts(problem: Problem, request: PlanRequest, routes: list[PlannedRoute],
-                    legs: list[list[np.ndarray]]) -> tuple[float, float]:
-    """:func:`legs_cost` in its two parts: the legs' own (handling and congestion) and the
-    congestion the routes induce on each other."""
     c, m = problem.contracted, request.cost_model
     w = c.per_chain(problem.graph, interaction_weights(problem, request))
     own = np.zeros((len(routes), c.n_chains))
@@ -334,7 +327,7 @@ def legs_cost_parts(problem: Problem, request: PlanRequest, routes: list[Planned
         static += float((cm.pair_handling(length, size, weight, special, m.alpha, m.beta, m.gamma) + congestion).sum())
         own[r] = np.bincount(c.chain[arcs], minlength=c.n_chains)
     total = own.sum(axis=0)
-    return static, float(w @ (total * total - (own * own).sum(axis=0)))
+    return static + float(w @ (total * total - (own * own).sum(axis=0)))
 
 
 class LegClock:
@@ -361,13 +354,13 @@ class LegClock:
 
 def rerouted(problem: Problem, request: PlanRequest, routes: list[PlannedRoute], max_distance: list[float],
              deadline: float = np.inf, rounds: int = REROUTE_ROUNDS,
-             clock: LegClock | None = None) -> tuple[float, list[PlannedRoute], np.ndarray, float]:
+             clock: LegClock | None = None) -> tuple[float, list[PlannedRoute], np.ndarray]:
     """A plan with its legs re-routed (:func:`reroute_legs`): its cost, its routes with their
-    arcs, its traversals per chain, and the part of its cost the routes induce on each other."""
+    arcs, and its traversals per chain."""
     legs = reroute_legs(problem, request, routes, max_distance, deadline, rounds, clock)
     assert legs is not None
-    own, induced = legs_cost_parts(problem, request, routes, legs)
-    return own + induced, _with_arcs(routes, legs, problem.contracted), chain_flow(problem, legs), induced
+    return legs_cost(problem, request, routes, legs), _with_arcs(routes, legs, problem.contracted), \
+        chain_flow(problem, legs)
 
 
 def route_legs(problem: Problem, routes: list[PlannedRoute]) -> list[list[np.ndarray]]:

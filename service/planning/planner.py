@@ -12,7 +12,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
@@ -74,12 +74,6 @@ _FLEET_PRICE_AT = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 # ms (about 15 ms a phase besides 3-5 ms of annealing). On the backlog states of bench.replan's
 # tuning seeds (26, 200 ms), 0 / 1 / 2 / 4: 1.0021 / 0.9985 / 1.0002 / 1.0018 of the 5 s plans.
 _PHASE_OVERHEAD_SHARE = 1.0
-# Where the congestion the routes induce on each other is this small a share of the static
-# first phase's re-routed plan, the search goes on on static costs with the route pool and
-# re-routes its plan once at the end: pricing so little congestion cost the plan more of its
-# own cost than it saved. On the tuning seeds of bench.families the share is 3-4% on sparse
-# aisles and 12-36% on the other families.
-_SMALL_INDUCED_SHARE = 0.08
 
 
 def _first_cooling(stop: MultipleCriteria, schedule: Callable[[], float]) -> Callable[[], float]:
@@ -309,7 +303,6 @@ class Planner:
         moving = underway(problem, request)
         data, unassigned = fleet.fleet_data(problem, request, moving)
         o = request.solver
-        static_pool = not (data.timed[0] or data.paired[0])  # the pool was measured only without both
         params = FleetParams(
             n_ants=o.ants or FleetParams.n_ants,
             local_search=o.local_search,
@@ -323,7 +316,7 @@ class Planner:
             # in the first phase alone, on static costs (-0.04% +- 0.15 tuning, +0.07% +- 0.17
             # report seeds). With windows or transport orders it tied on tuning instances of
             # Solomon and Li & Lim.
-            route_pool=static_pool and not congests,
+            route_pool=not (congests or data.timed[0] or data.paired[0]),
         )
 
         def bare(plans: list[list[int]]) -> list[PlannedRoute]:
@@ -383,10 +376,7 @@ class Planner:
         kept = reserve  # the time kept for the report
         needed = 0.0
         searching, at_search = time.perf_counter(), phase_clock()
-        static_rest = False  # the search goes on on static costs after its first phase
         for phase, until in enumerate(bounds):
-            if static_rest:
-                until = None
             if until is not None and phase > 0:
                 at = phase_clock()
                 if at >= until:
@@ -407,16 +397,12 @@ class Planner:
                 # an untimed plan of 300 cargo, which fits between the two shares.
                 limit.seconds = min(limit.seconds, deadline - limit.start - longest)
             phase_stop = stop if until is None else _Phase(stop, phase_clock, until)
-            phase_params = params
-            if static_rest:
-                phase_params = replace(params, route_pool=True, resume_from_best=False)  # a static search's
-            elif phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
+            if phase > 0:  # the costs change: no cooling compares its best with an earlier phase's
                 for c in stop.criteria:
                     if isinstance(c, Coolings):
                         c.rebase()
             phase_began = time.perf_counter()
-            priced = phase > 0 and not static_rest
-            result = solve_fleet(prices.data(data) if priced else data, eta, phase_params, phase_stop,
+            result = solve_fleet(data if phase == 0 else prices.data(data), eta, params, phase_stop,
                                  seed=seed + phase, schedule=schedule,
                                  observer=observe if heard is not None else None, initial=plans,
                                  timed_chain=not by_iterations)
@@ -424,8 +410,7 @@ class Planner:
             began = time.perf_counter()
             plans = keep_agvs(data, result.routes if trips is None else trips(result.routes)[0], initial)
             if prices is not None:
-                cost, routes, flow, induced = fleet.rerouted(problem, request, bare(plans), limits, deadline,
-                                                             clock=clock)
+                cost, routes, flow = fleet.rerouted(problem, request, bare(plans), limits, deadline, clock=clock)
                 longest = max(longest, time.perf_counter() - began)
                 # The report's time, from the legs of the largest plan so far, replaces the
                 # per-stop bound it was kept by: the rest goes back to the search.
@@ -441,7 +426,6 @@ class Planner:
                     best = (key, routes, result.unserved)
                 prices.update(flow)
                 overhead = max(overhead, time.perf_counter() - phase_began - result.annealing)
-                static_rest = phase == 0 and static_pool and induced < _SMALL_INDUCED_SHARE * cost
             if until is None or phase_stop.outer:
                 break
         routes, unserved = (best[1], best[2]) if best is not None else (bare(plans), result.unserved)

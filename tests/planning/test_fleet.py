@@ -344,10 +344,9 @@ def test_a_rerouted_plan_costs_what_the_report_says_and_prices_average():
     data, _ = fleet_data(problem, req)
     res = solve_fleet(data, None, FleetParams(chain=200), MaxIterations(3), seed=1)
     routes = [PlannedRoute(a.id, [0, *stops, 0]) for a, stops in zip(req.agvs, res.routes)]
-    cost, with_arcs, flow, induced = rerouted(problem, req, routes, [np.inf] * len(routes))
+    cost, with_arcs, flow = rerouted(problem, req, routes, [np.inf] * len(routes))
     _, totals = report(problem, req, with_arcs, [])
     assert cost == pytest.approx(totals.cost, rel=1e-9)
-    assert induced == pytest.approx(totals.induced_congestion, rel=1e-9, abs=1e-9)
     _, shortest = report(problem, req, routes, [])
     assert cost <= shortest.cost + 1e-9 and flow.sum() > 0
     prices = CongestionPrices(problem, req)
@@ -405,22 +404,16 @@ def test_the_annealing_resumes_from_the_best_plan_only_where_routes_congest(plan
     """Where routes congest each other the search runs in short phases on re-priced costs,
     and there the annealing goes on from the best plan when it is cheaper (measured 0.35%
     cheaper on warehouse fleets); one long search without congestion keeps its own walk."""
-    import service.planning.planner as planner_module
-
-    monkeypatch.setattr(planner_module, "_SMALL_INDUCED_SHARE", 0.0)  # every congesting search prices
     seen = fleet_params_of_each_solve(monkeypatch)
     plan(planner, small_fleet_body(agv_traffic))
     assert seen and {p.resume_from_best for p in seen} == {resumes}
 
 
 @pytest.mark.parametrize("agv_traffic", [None, 0.0])
-def test_the_route_pool_runs_only_on_static_costs(planner, monkeypatch, agv_traffic):
+def test_the_route_pool_runs_only_where_routes_do_not_congest_each_other(planner, monkeypatch, agv_traffic):
     """The pool's model is exact where a route's cost is its own: a search without congestion
     keeps one; one whose phases re-price the legs keeps none (a pool there bought nothing,
     bench/RESULTS.md)."""
-    import service.planning.planner as planner_module
-
-    monkeypatch.setattr(planner_module, "_SMALL_INDUCED_SHARE", 0.0)  # every congesting search prices
     seen = fleet_params_of_each_solve(monkeypatch)
     plan(planner, small_fleet_body(agv_traffic))
     pools = [p.route_pool for p in seen]
@@ -428,25 +421,6 @@ def test_the_route_pool_runs_only_on_static_costs(planner, monkeypatch, agv_traf
         assert len(pools) > 1 and not any(pools)
     else:
         assert pools == [True]
-
-
-def test_a_search_whose_routes_barely_congest_each_other_goes_on_on_static_costs(planner, monkeypatch):
-    """Where the first phase's re-routed plan owes little of its cost to the congestion
-    between routes, the rest of the search is one static search with the pool, as a request
-    without congestion is, and its plan is re-routed at the end."""
-    import service.planning.planner as planner_module
-
-    monkeypatch.setattr(planner_module, "_SMALL_INDUCED_SHARE", 1.0)  # any share is small
-    priced = []
-    monkeypatch.setattr(planner_module.fleet.CongestionPrices, "data",
-                        lambda self, base: priced.append(1) or base)
-    seen = fleet_params_of_each_solve(monkeypatch)
-    body = small_fleet_body(None)
-    out = plan(planner, body)
-    assert [(p.route_pool, p.resume_from_best) for p in seen] == [(False, True), (True, False)]
-    assert not priced
-    served = sorted(s for r in out["routes"] for s in r["stops"])
-    assert served == sorted(c["id"] for c in body["cargo"])
 
 
 def test_the_report_reserve_counts_the_legs_and_edge_records_of_moving_routes():
