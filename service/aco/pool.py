@@ -83,12 +83,13 @@ class RoutePool:
         for i, r in enumerate(changed):
             self._put(int(self.cls[r]), int(words[i]), s.at[r, 1 : n[i] + 1], float(s.rcost[r]), excess)
 
-    def add_routes(self, s: Sol, routes: list[list[int]]) -> None:
-        """The routes of the best plan, given as lists (``s`` holds it, for the route costs)."""
+    def add_routes(self, s: Sol, routes: list[list[int]], excess: float = 0.0) -> None:
+        """The routes of a plan given as lists (``s`` holds it, for the route costs), seen
+        ``excess`` above the best plan: by default the best plan itself."""
         for r, stops in enumerate(routes):
             if stops:
                 a = np.asarray(stops, np.int32)
-                self._put(int(self.cls[r]), self._key(a), a, float(s.rcost[r]), 0.0)
+                self._put(int(self.cls[r]), self._key(a), a, float(s.rcost[r]), excess)
 
     def _key(self, stops: np.ndarray) -> int:
         return int(self._word[stops].sum())
@@ -129,7 +130,7 @@ class RoutePool:
         enter the model: a whole pool of 1,000-3,000 warehouse routes took 0.3-4 s to
         solve, the routes within 2% 0.01-0.2 s (bench/RESULTS.md)."""
         # Each vehicle's incumbent route as a column (-1: it has none).
-        held = [self._col.get((int(self.cls[r]), self._key(np.asarray(stops))), None) if stops else -1
+        held = [self._col.get((int(self.cls[r]), self._key(np.asarray(stops)))) if stops else -1
                 for r, stops in enumerate(incumbent)]
         if None in held:  # an incumbent's route the pool no longer holds (it never is, in solve_fleet)
             return None

@@ -30,9 +30,7 @@ def _line(capacity: np.ndarray, n: int = 4):
 def _pooled(data, *plans):
     pool = RoutePool(data)
     for plan in plans:
-        s = new_sol(data)
-        set_routes(data, s, plan)
-        pool.add_routes(s, plan)
+        _put_plan(pool, data, plan, 0.0)
     return pool
 
 
@@ -40,9 +38,7 @@ def _put_plan(pool, data, plan, excess: float) -> None:
     """A plan's routes into ``pool`` as if seen ``excess`` above the best plan then."""
     s = new_sol(data)
     set_routes(data, s, plan)
-    for r, stops in enumerate(plan):
-        pool._put(int(pool.cls[r]), pool._key(np.asarray(stops)), np.asarray(stops, np.int32), float(s.rcost[r]),
-                  excess)
+    pool.add_routes(s, plan, excess)
 
 
 def _cost(data, plan) -> float:
